@@ -1,0 +1,75 @@
+//! Edge-length constraints C_e = |x_i − x_j| − L_ij with k_e = E_d · (Σ_{t∋e} V_t / 6) / L².
+use nalgebra::{Matrix3, Vector3};
+
+use crate::mesh::TetMesh;
+
+/// One distance constraint per mesh edge.
+#[derive(Debug, Clone)]
+pub struct DistanceConstraints {
+    /// Vertex pairs, as `TetMesh::edges`.
+    pub edges: Vec<[usize; 2]>,
+    /// Rest lengths L (m).
+    pub rest_length: Vec<f64>,
+    /// Stiffnesses k_e (N/m).
+    pub stiffness: Vec<f64>,
+}
+
+impl DistanceConstraints {
+    /// Rest data and stiffnesses for a mesh and a distance modulus `modulus` (Pa): each tet gives
+    /// a sixth of its volume to each of its six edges.
+    pub fn new(mesh: &TetMesh, modulus: f64) -> Self {
+        let edges = mesh.edges().to_vec();
+        let x = mesh.vertices();
+        let mut volume_share = vec![0.0; edges.len()];
+        for (t, tet) in mesh.tets().iter().enumerate() {
+            let share = mesh.tet_volume(t) / 6.0;
+            for (a, b) in [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)] {
+                let key = [tet[a].min(tet[b]), tet[a].max(tet[b])];
+                let e = edges.binary_search(&key).expect("edge of a tet");
+                volume_share[e] += share;
+            }
+        }
+        let rest_length: Vec<f64> = edges.iter().map(|&[i, j]| (x[i] - x[j]).norm()).collect();
+        let stiffness = rest_length
+            .iter()
+            .zip(&volume_share)
+            .map(|(l, v)| modulus * v / (l * l))
+            .collect();
+        Self {
+            edges,
+            rest_length,
+            stiffness,
+        }
+    }
+
+    /// C_e(x) (m).
+    pub fn value(&self, x: &[Vector3<f64>], e: usize) -> f64 {
+        let [i, j] = self.edges[e];
+        (x[i] - x[j]).norm() - self.rest_length[e]
+    }
+
+    /// ½ k C² (J).
+    pub fn energy(&self, x: &[Vector3<f64>], e: usize) -> f64 {
+        0.5 * self.stiffness[e] * self.value(x, e).powi(2)
+    }
+
+    /// ∂(½kC²)/∂x_i (N) on the edge's first vertex; the second one gets the negative.
+    pub fn gradient(&self, x: &[Vector3<f64>], e: usize) -> Vector3<f64> {
+        let [i, j] = self.edges[e];
+        let d = x[i] - x[j];
+        let length = d.norm();
+        d * (self.stiffness[e] * (length - self.rest_length[e]) / length)
+    }
+
+    /// The 3×3 block ∂²(½kC²)/∂x_i² = k [n nᵀ + (1 − L/l)(I − n nᵀ)] with the transverse
+    /// factor clamped at 0 (compressed edge), so the block is positive semi-definite.
+    pub fn vertex_block(&self, x: &[Vector3<f64>], e: usize) -> Matrix3<f64> {
+        let [i, j] = self.edges[e];
+        let d = x[i] - x[j];
+        let length = d.norm();
+        let n = d / length;
+        let nn = n * n.transpose();
+        let transverse = (1.0 - self.rest_length[e] / length).max(0.0);
+        (nn + (Matrix3::identity() - nn) * transverse) * self.stiffness[e]
+    }
+}

@@ -1,0 +1,131 @@
+//! The elastic energy of DESIGN.md §3 (paper Eq. 1, ½ Cᵀ K C): its value, analytic gradient,
+//! per-vertex Gauss–Seidel blocks, and the dimensionless residual.
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+
+use super::adjacency::Adjacency;
+use super::constraints::{DistanceConstraints, ShapeMatchingConstraints};
+use super::Material;
+use crate::mesh::TetMesh;
+
+/// E(x) = ½ Σ_e k_e C_e² + ½ Σ_t k_t Σ_i |C_{t,i}|² over a mesh.
+#[derive(Debug, Clone)]
+pub struct ElasticEnergy {
+    /// Edge-length terms.
+    pub distance: DistanceConstraints,
+    /// Per-tet shape-matching terms.
+    pub shape: ShapeMatchingConstraints,
+    adjacency: Adjacency,
+    characteristic_force: f64,
+}
+
+impl ElasticEnergy {
+    /// Builds the terms of `mesh` with `material` (validated by the caller).
+    pub fn new(mesh: &TetMesh, material: &Material) -> Self {
+        let edge = mesh.mean_edge_length();
+        Self {
+            distance: DistanceConstraints::new(mesh, material.distance_modulus),
+            shape: ShapeMatchingConstraints::new(mesh, material.shape_modulus),
+            adjacency: Adjacency::new(mesh),
+            characteristic_force: (material.distance_modulus + material.shape_modulus)
+                * edge
+                * edge,
+        }
+    }
+
+    /// F = (E_d + E_s) · L̄² (N), L̄ the mean rest edge length: the force that strains an edge
+    /// by 100 %. Residuals are gradients divided by F.
+    pub fn characteristic_force(&self) -> f64 {
+        self.characteristic_force
+    }
+
+    /// Vertex incidence lists.
+    pub(super) fn adjacency(&self) -> &Adjacency {
+        &self.adjacency
+    }
+
+    /// Updates `rotations` (one per tet, used as warm starts) to polar(A_t(x)).
+    pub fn update_rotations(&self, x: &[Vector3<f64>], rotations: &mut [Matrix3<f64>]) {
+        rotations
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(t, r)| *r = self.shape.rotation(x, t, r));
+    }
+
+    /// E(x) (J), with `rotations` = polar(A_t(x)).
+    pub fn value(&self, x: &[Vector3<f64>], rotations: &[Matrix3<f64>]) -> f64 {
+        // Per-term values in parallel, summed in a fixed order: the same for any thread count.
+        let edges: Vec<f64> = (0..self.distance.edges.len())
+            .into_par_iter()
+            .map(|e| self.distance.energy(x, e))
+            .collect();
+        let tets: Vec<f64> = (0..self.shape.tets.len())
+            .into_par_iter()
+            .map(|t| self.shape.energy(x, t, &rotations[t]))
+            .collect();
+        edges.iter().sum::<f64>() + tets.iter().sum::<f64>()
+    }
+
+    /// ∂E/∂x_v (N).
+    pub fn vertex_gradient(
+        &self,
+        x: &[Vector3<f64>],
+        rotations: &[Matrix3<f64>],
+        v: usize,
+    ) -> Vector3<f64> {
+        let mut g = Vector3::zeros();
+        for &(e, sign) in self.adjacency.edges(v) {
+            g += self.distance.gradient(x, e) * sign;
+        }
+        for &(t, local) in self.adjacency.tets(v) {
+            g += self.shape.gradient(x, t, &rotations[t], local);
+        }
+        g
+    }
+
+    /// ∂E/∂x (N), one row per vertex (all vertices, constrained ones included).
+    pub fn gradient(&self, x: &[Vector3<f64>], rotations: &[Matrix3<f64>]) -> Vec<Vector3<f64>> {
+        (0..x.len())
+            .into_par_iter()
+            .map(|v| self.vertex_gradient(x, rotations, v))
+            .collect()
+    }
+
+    /// The block Gauss–Seidel step of vertex v: −B⁻¹ ∂E/∂x_v with B the positive definite
+    /// 3×3 block of [`DistanceConstraints::vertex_block`] and
+    /// [`ShapeMatchingConstraints::vertex_block`].
+    pub fn vertex_step(
+        &self,
+        x: &[Vector3<f64>],
+        rotations: &[Matrix3<f64>],
+        v: usize,
+    ) -> Vector3<f64> {
+        let mut block = Matrix3::zeros();
+        for &(e, _) in self.adjacency.edges(v) {
+            block += self.distance.vertex_block(x, e);
+        }
+        for &(t, _) in self.adjacency.tets(v) {
+            block += self.shape.vertex_block(t);
+        }
+        let g = self.vertex_gradient(x, rotations, v);
+        let regularised = |b: Matrix3<f64>| b + Matrix3::identity() * (1e-9 * b.trace() / 3.0);
+        let cholesky = block
+            .cholesky()
+            .or_else(|| regularised(block).cholesky())
+            .expect("vertex block is positive semi-definite with positive trace");
+        -cholesky.solve(&g)
+    }
+
+    /// max_v |∂E/∂x_v| / F over the vertices `free` (0 when there are none).
+    pub fn residual(
+        &self,
+        x: &[Vector3<f64>],
+        rotations: &[Matrix3<f64>],
+        free: &[usize],
+    ) -> f64 {
+        free.par_iter()
+            .map(|&v| self.vertex_gradient(x, rotations, v).norm())
+            .reduce(|| 0.0, f64::max)
+            / self.characteristic_force
+    }
+}

@@ -1,0 +1,94 @@
+//! Solver settings and the report of the last solve.
+use super::SolverError;
+
+/// Which algorithm minimises the energy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// Quasi-static XPBD as vertex-block Gauss–Seidel over graph colours (see [`super::xpbd`]).
+    Xpbd,
+}
+
+impl Method {
+    /// The name used in the Python API.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Xpbd => "xpbd",
+        }
+    }
+
+    /// Parses a method name.
+    ///
+    /// # Errors
+    /// [`SolverError::InvalidParameter`] for an unknown name.
+    pub fn from_name(name: &str) -> Result<Self, SolverError> {
+        match name {
+            "xpbd" => Ok(Method::Xpbd),
+            other => Err(SolverError::InvalidParameter(format!(
+                "unknown solver method {other:?} (available: \"xpbd\")"
+            ))),
+        }
+    }
+}
+
+/// How far and how long to iterate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolverParams {
+    /// The algorithm.
+    pub method: Method,
+    /// Iteration cap; at the cap the last iterate is returned with `converged = false`.
+    pub max_iterations: usize,
+    /// Stop when the dimensionless residual (max free-vertex |∇E| / characteristic edge force)
+    /// is at or below this.
+    pub tolerance: f64,
+    /// Raise [`SolverError::NotConverged`] at the cap instead of returning the last iterate.
+    pub strict: bool,
+}
+
+impl Default for SolverParams {
+    fn default() -> Self {
+        Self {
+            method: Method::Xpbd,
+            max_iterations: 20_000,
+            tolerance: 1e-10,
+            strict: false,
+        }
+    }
+}
+
+impl SolverParams {
+    /// Checks the ranges.
+    ///
+    /// # Errors
+    /// [`SolverError::InvalidParameter`] for a zero cap or a tolerance that is not > 0.
+    pub fn validate(&self) -> Result<(), SolverError> {
+        if self.max_iterations == 0 {
+            return Err(SolverError::InvalidParameter(
+                "max_iterations must be at least 1".into(),
+            ));
+        }
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+            return Err(SolverError::InvalidParameter(format!(
+                "tolerance must be finite and > 0, got {}",
+                self.tolerance
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// What the last solve did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolveReport {
+    /// The algorithm used.
+    pub method: Method,
+    /// Iterations run (sweeps over all colours).
+    pub iterations: usize,
+    /// Whether the residual reached the tolerance.
+    pub converged: bool,
+    /// Final dimensionless residual.
+    pub residual: f64,
+    /// Residual before the first iteration, then after each one (`iterations + 1` values).
+    pub residual_history: Vec<f64>,
+    /// Wall time (s) since the solve started, at each entry of `residual_history`.
+    pub time_history: Vec<f64>,
+}

@@ -1,0 +1,75 @@
+//! Quasi-static XPBD (DESIGN.md §3): the constraints of [`super::constraints`] in compliance
+//! form (α = 1/k, multiplier λ = −C/α, so the force on a vertex is Σ λ ∇C), iterated as
+//! parallel Gauss–Seidel over graph colours until the free vertices are in equilibrium.
+//!
+//! Each iteration visits the colours in order; for every free vertex of a colour (in parallel)
+//! it sums the constraint forces and their 3×3 stiffness block B and moves the vertex by
+//! B⁻¹ Σ λ ∇C: a block Gauss–Seidel step on E. Its fixed point is exactly ∇_free E = 0 — unlike
+//! per-constraint projection with a mass (proximal) term, whose fixed points are biased by that
+//! term — so the solve reaches the minimum to the residual tolerance, not an iteration count.
+use std::time::Instant;
+
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+
+use super::colouring::Colouring;
+use super::{ElasticEnergy, Method, SolveReport, SolverParams};
+
+/// Iterates from `x` (boundary conditions already applied) until the residual over `free` is at
+/// or below the tolerance or the cap is reached. `rotations` are warm starts, updated in place.
+pub(super) fn solve(
+    energy: &ElasticEnergy,
+    colouring: &Colouring,
+    free: &[usize],
+    params: &SolverParams,
+    x: &mut [Vector3<f64>],
+    rotations: &mut [Matrix3<f64>],
+) -> SolveReport {
+    let start = Instant::now();
+    energy.update_rotations(x, rotations);
+    let mut residual = energy.residual(x, rotations, free);
+    let mut residual_history = vec![residual];
+    let mut time_history = vec![start.elapsed().as_secs_f64()];
+    let mut iterations = 0;
+    while residual > params.tolerance && iterations < params.max_iterations {
+        sweep(energy, colouring, x, rotations);
+        energy.update_rotations(x, rotations);
+        residual = energy.residual(x, rotations, free);
+        iterations += 1;
+        residual_history.push(residual);
+        time_history.push(start.elapsed().as_secs_f64());
+    }
+    SolveReport {
+        method: Method::Xpbd,
+        iterations,
+        converged: residual <= params.tolerance,
+        residual,
+        residual_history,
+        time_history,
+    }
+}
+
+/// One Gauss–Seidel pass over all colours.
+fn sweep(
+    energy: &ElasticEnergy,
+    colouring: &Colouring,
+    x: &mut [Vector3<f64>],
+    rotations: &mut [Matrix3<f64>],
+) {
+    for (vertices, tets) in colouring.vertices.iter().zip(&colouring.tets) {
+        let fresh: Vec<Matrix3<f64>> = tets
+            .par_iter()
+            .map(|&t| energy.shape.rotation(x, t, &rotations[t]))
+            .collect();
+        for (&t, r) in tets.iter().zip(fresh) {
+            rotations[t] = r;
+        }
+        let steps: Vec<Vector3<f64>> = vertices
+            .par_iter()
+            .map(|&v| energy.vertex_step(x, rotations, v))
+            .collect();
+        for (&v, step) in vertices.iter().zip(steps) {
+            x[v] += step;
+        }
+    }
+}

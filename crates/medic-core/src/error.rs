@@ -1,0 +1,15 @@
+//! The crate-wide error: one variant per module's own `thiserror` enum, so a binding can map
+//! every core failure to its exception in one place.
+use crate::dynamics::SolverError;
+use crate::mesh::MeshError;
+
+/// Any failure of the core, tagged by the module that raised it.
+#[derive(Debug, thiserror::Error)]
+pub enum CoreError {
+    /// Invalid mesh input or generator arguments.
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+    /// Invalid solver input, parameters, or a strict solve that did not converge.
+    #[error(transparent)]
+    Solver(#[from] SolverError),
+}

@@ -1,0 +1,46 @@
+//! Shared scenario for the integration tests: a 30 × 30 × 15 mm box of 5 mm cells (648 tets)
+//! fixed at the bottom, with a top face near the centre to push.
+#![allow(dead_code)]
+use std::sync::Arc;
+
+use medic_core::dynamics::{Material, Simulator, SolverParams};
+use medic_core::mesh::{box_mesh, TetMesh};
+use nalgebra::Vector3;
+
+pub const SIZE: [f64; 3] = [0.03, 0.03, 0.015];
+
+pub fn box_scene() -> (Arc<TetMesh>, Vec<usize>) {
+    let mesh = box_mesh(SIZE, 0.005).unwrap();
+    let fixed = (0..mesh.n_vertices())
+        .filter(|&v| mesh.vertices()[v].z == 0.0)
+        .collect();
+    (Arc::new(mesh), fixed)
+}
+
+pub fn simulator(mesh: &Arc<TetMesh>, fixed: &[usize]) -> Simulator {
+    let material = Material {
+        distance_modulus: 4e3,
+        shape_modulus: 6e3,
+    };
+    Simulator::new(mesh.clone(), fixed, material, SolverParams::default()).unwrap()
+}
+
+pub fn centroid(mesh: &TetMesh, face: usize) -> Vector3<f64> {
+    let f = mesh.surface_faces()[face];
+    let x = mesh.vertices();
+    (x[f[0]] + x[f[1]] + x[f[2]]) / 3.0
+}
+
+/// The top face whose centroid is nearest `(x, y)`.
+pub fn top_face_near(mesh: &TetMesh, x: f64, y: f64) -> usize {
+    (0..mesh.surface_faces().len())
+        .filter(|&f| (centroid(mesh, f).z - SIZE[2]).abs() < 1e-12)
+        .min_by(|&a, &b| {
+            let d = |f| {
+                let c = centroid(mesh, f);
+                (c.x - x).hypot(c.y - y)
+            };
+            d(a).total_cmp(&d(b))
+        })
+        .unwrap()
+}
