@@ -1,1 +1,19 @@
+//! `medic._core`: thin PyO3 wrappers over medic-core, one file per core module. Every call that
+//! takes more than microseconds releases the GIL; every core error becomes an exception of the
+//! `medic.MedicError` tree (exceptions.rs), mapped in one place (error.rs).
 use pyo3::prelude::*;
+
+mod arrays;
+mod dynamics;
+mod error;
+mod exceptions;
+mod mesh;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    exceptions::register(m)?;
+    mesh::register(m)?;
+    dynamics::register(m)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

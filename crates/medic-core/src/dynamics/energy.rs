@@ -129,3 +129,74 @@ impl ElasticEnergy {
             / self.characteristic_force
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::box_mesh;
+
+    fn deformed_state(mesh: &TetMesh) -> Vec<Vector3<f64>> {
+        // A smooth twist and stretch plus a deterministic pseudo-random jitter (~0.3 mm).
+        mesh.vertices()
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                let jitter = |k: usize| ((i * 7919 + k * 104729) % 1000) as f64 / 1000.0 - 0.5;
+                let angle = 8.0 * v.z;
+                Vector3::new(
+                    v.x * angle.cos() - v.y * angle.sin() + 6e-4 * jitter(0),
+                    v.x * angle.sin() + v.y * angle.cos() + 6e-4 * jitter(1),
+                    1.1 * v.z + 6e-4 * jitter(2),
+                )
+            })
+            .collect()
+    }
+
+    fn energy_at(energy: &ElasticEnergy, x: &[Vector3<f64>]) -> f64 {
+        let mut rotations = vec![Matrix3::identity(); energy.shape.tets.len()];
+        energy.update_rotations(x, &mut rotations);
+        energy.value(x, &rotations)
+    }
+
+    #[test]
+    fn gradient_matches_central_differences() {
+        let mesh = box_mesh([0.02, 0.015, 0.01], 0.005).unwrap();
+        let material = Material {
+            distance_modulus: 3e3,
+            shape_modulus: 7e3,
+        };
+        let energy = ElasticEnergy::new(&mesh, &material);
+        let x = deformed_state(&mesh);
+        let mut rotations = vec![Matrix3::identity(); mesh.tets().len()];
+        energy.update_rotations(&x, &mut rotations);
+        let analytic = energy.gradient(&x, &rotations);
+        let h = 1e-7;
+        let mut error = 0.0f64;
+        let mut scale = 0.0f64;
+        for v in 0..x.len() {
+            for k in 0..3 {
+                let (mut plus, mut minus) = (x.clone(), x.clone());
+                plus[v][k] += h;
+                minus[v][k] -= h;
+                let numeric = (energy_at(&energy, &plus) - energy_at(&energy, &minus)) / (2.0 * h);
+                error = error.max((numeric - analytic[v][k]).abs());
+                scale = scale.max(analytic[v][k].abs());
+            }
+        }
+        assert!(error / scale <= 1e-6, "relative gradient error {:e}", error / scale);
+    }
+
+    #[test]
+    fn energy_is_invariant_under_rigid_motion() {
+        let mesh = box_mesh([0.02, 0.015, 0.01], 0.005).unwrap();
+        let energy = ElasticEnergy::new(&mesh, &Material::default());
+        let rotation = nalgebra::Rotation3::from_euler_angles(0.3, -0.7, 1.2);
+        let moved: Vec<Vector3<f64>> = mesh
+            .vertices()
+            .iter()
+            .map(|v| rotation * v + Vector3::new(0.01, -0.02, 0.03))
+            .collect();
+        let value = energy_at(&energy, &moved);
+        assert!(value.abs() <= 1e-20, "rigid motion has energy {value:e} J");
+    }
+}

@@ -42,6 +42,10 @@ pub struct SolverParams {
     pub tolerance: f64,
     /// Raise [`SolverError::NotConverged`] at the cap instead of returning the last iterate.
     pub strict: bool,
+    /// Over-relaxation factor ω ∈ (0, 2) of the XPBD Gauss–Seidel sweeps (1 = plain). The
+    /// default 1.85 took the fewest iterations on the 5 mm and 4 mm groove phantoms
+    /// (`benchmarks/solver_convergence.py`); finer meshes favour values closer to 2.
+    pub relaxation: f64,
 }
 
 impl Default for SolverParams {
@@ -51,6 +55,7 @@ impl Default for SolverParams {
             max_iterations: 20_000,
             tolerance: 1e-10,
             strict: false,
+            relaxation: 1.85,
         }
     }
 }
@@ -70,6 +75,12 @@ impl SolverParams {
             return Err(SolverError::InvalidParameter(format!(
                 "tolerance must be finite and > 0, got {}",
                 self.tolerance
+            )));
+        }
+        if !(self.relaxation > 0.0 && self.relaxation < 2.0) {
+            return Err(SolverError::InvalidParameter(format!(
+                "relaxation must be in (0, 2), got {}",
+                self.relaxation
             )));
         }
         Ok(())

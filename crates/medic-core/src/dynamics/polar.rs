@@ -13,7 +13,8 @@ const MAX_NEWTON_STEPS: usize = 40;
 /// definite when G is close, and converges quadratically to round-off. Inverted or nearly
 /// singular A falls back to the SVD with the sign of the smallest singular direction flipped.
 pub fn polar_rotation(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
-    let scale = a.norm();
+    // ‖R S‖_F = ‖S‖_F: dividing by ‖A‖_F / √3 gives det ≈ 1 when S is close to isotropic.
+    let scale = a.norm() / 3f64.sqrt();
     if scale == 0.0 {
         return *guess;
     }
@@ -21,14 +22,15 @@ pub fn polar_rotation(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
     if x.determinant() <= NEAR_SINGULAR {
         return svd_rotation(a);
     }
-    for step in 0..MAX_NEWTON_STEPS {
+    for _ in 0..MAX_NEWTON_STEPS {
         let Some(inverse) = x.try_inverse() else {
             return svd_rotation(a);
         };
         // Determinant scaling speeds up the first steps from a poor guess; near convergence
-        // it is 1 and plain Newton keeps quadratic convergence.
-        let gamma = if step < 6 {
-            x.determinant().abs().powf(-1.0 / 3.0)
+        // (det ≈ 1) plain Newton keeps its quadratic rate.
+        let det = x.determinant();
+        let gamma = if (det - 1.0).abs() > 1e-2 {
+            det.abs().powf(-1.0 / 3.0)
         } else {
             1.0
         };

@@ -2,9 +2,10 @@
 //! form (α = 1/k, multiplier λ = −C/α, so the force on a vertex is Σ λ ∇C), iterated as
 //! parallel Gauss–Seidel over graph colours until the free vertices are in equilibrium.
 //!
-//! Each iteration visits the colours in order; for every free vertex of a colour (in parallel)
-//! it sums the constraint forces and their 3×3 stiffness block B and moves the vertex by
-//! B⁻¹ Σ λ ∇C: a block Gauss–Seidel step on E. Its fixed point is exactly ∇_free E = 0 — unlike
+//! Each iteration first updates every tet's rotation R_t = polar(A_t) (and checks the residual
+//! there), then visits the colours in order with the rotations held: for every free vertex of a
+//! colour (in parallel) it sums the constraint forces and their 3×3 stiffness block B and moves
+//! the vertex by ω B⁻¹ Σ λ ∇C — a block successive-over-relaxation step on E. Its fixed point is exactly ∇_free E = 0 — unlike
 //! per-constraint projection with a mass (proximal) term, whose fixed points are biased by that
 //! term — so the solve reaches the minimum to the residual tolerance, not an iteration count.
 use std::time::Instant;
@@ -32,7 +33,7 @@ pub(super) fn solve(
     let mut time_history = vec![start.elapsed().as_secs_f64()];
     let mut iterations = 0;
     while residual > params.tolerance && iterations < params.max_iterations {
-        sweep(energy, colouring, x, rotations);
+        sweep(energy, colouring, params.relaxation, x, rotations);
         energy.update_rotations(x, rotations);
         residual = energy.residual(x, rotations, free);
         iterations += 1;
@@ -49,27 +50,21 @@ pub(super) fn solve(
     }
 }
 
-/// One Gauss–Seidel pass over all colours.
+/// One Gauss–Seidel pass over all colours, each step scaled by `relaxation` (SOR).
 fn sweep(
     energy: &ElasticEnergy,
     colouring: &Colouring,
+    relaxation: f64,
     x: &mut [Vector3<f64>],
-    rotations: &mut [Matrix3<f64>],
+    rotations: &[Matrix3<f64>],
 ) {
-    for (vertices, tets) in colouring.vertices.iter().zip(&colouring.tets) {
-        let fresh: Vec<Matrix3<f64>> = tets
-            .par_iter()
-            .map(|&t| energy.shape.rotation(x, t, &rotations[t]))
-            .collect();
-        for (&t, r) in tets.iter().zip(fresh) {
-            rotations[t] = r;
-        }
+    for vertices in &colouring.vertices {
         let steps: Vec<Vector3<f64>> = vertices
             .par_iter()
             .map(|&v| energy.vertex_step(x, rotations, v))
             .collect();
         for (&v, step) in vertices.iter().zip(steps) {
-            x[v] += step;
+            x[v] += step * relaxation;
         }
     }
 }

@@ -1,0 +1,33 @@
+# The two set-up commands (README): `make demo` and `make test`. One shared cargo target
+# directory serves `cargo test` and the maturin build, both in release.
+VENV ?= .venv
+BIN := $(VENV)/bin
+export CARGO_TARGET_DIR ?= $(CURDIR)/target
+DEMO_OUT ?= out/demo
+
+.PHONY: demo test lint develop bench
+
+$(BIN)/maturin:
+	python3 -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet "maturin>=1.8,<2"
+
+develop: $(BIN)/maturin
+	VIRTUAL_ENV=$(abspath $(VENV)) $(BIN)/maturin develop --release --extras test,dev
+
+demo: develop
+	$(BIN)/medic demo --out $(DEMO_OUT)
+
+test: $(BIN)/maturin
+	cargo test --release -p medic-core
+	$(MAKE) develop
+	$(BIN)/python -m pytest -q
+
+lint: develop
+	cargo clippy --workspace --all-targets --release -- -D warnings
+	cargo fmt --all --check
+	$(BIN)/ruff check python tests benchmarks
+	$(BIN)/ruff format --check python tests benchmarks
+
+bench: develop
+	$(BIN)/python benchmarks/solver_convergence.py

@@ -1,0 +1,343 @@
+//! Bindings of `medic_core::dynamics`: `Material`, `SolverParams`, `SolveReport`, `Simulator`.
+use medic_core::dynamics::{Material, Method, SolveReport, Simulator, SolverParams};
+use numpy::PyArray1;
+use pyo3::prelude::*;
+
+use crate::arrays::{self, Arg};
+use crate::error::{detached, to_py};
+use crate::mesh::PyTetMesh;
+
+/// Moduli (Pa) of the distance and shape-matching terms (DESIGN.md §3).
+#[pyclass(name = "Material", module = "medic", frozen)]
+#[derive(Clone)]
+pub struct PyMaterial {
+    inner: Material,
+}
+
+#[pymethods]
+impl PyMaterial {
+    #[new]
+    #[pyo3(signature = (distance_modulus = Material::default().distance_modulus, shape_modulus = Material::default().shape_modulus))]
+    fn new(distance_modulus: f64, shape_modulus: f64) -> PyResult<Self> {
+        let inner = Material {
+            distance_modulus,
+            shape_modulus,
+        };
+        inner.validate().map_err(to_py)?;
+        Ok(Self { inner })
+    }
+
+    /// E_d (Pa).
+    #[getter]
+    fn distance_modulus(&self) -> f64 {
+        self.inner.distance_modulus
+    }
+
+    /// E_s (Pa).
+    #[getter]
+    fn shape_modulus(&self) -> f64 {
+        self.inner.shape_modulus
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Material(distance_modulus={}, shape_modulus={})",
+            self.inner.distance_modulus, self.inner.shape_modulus
+        )
+    }
+}
+
+/// Solver settings: method, iteration cap, residual tolerance, strict mode.
+#[pyclass(name = "SolverParams", module = "medic", frozen)]
+#[derive(Clone)]
+pub struct PySolverParams {
+    inner: SolverParams,
+}
+
+#[pymethods]
+impl PySolverParams {
+    #[new]
+    #[pyo3(signature = (*, method = "xpbd", max_iterations = SolverParams::default().max_iterations, tolerance = SolverParams::default().tolerance, strict = false, relaxation = SolverParams::default().relaxation))]
+    fn new(
+        method: &str,
+        max_iterations: usize,
+        tolerance: f64,
+        strict: bool,
+        relaxation: f64,
+    ) -> PyResult<Self> {
+        let inner = SolverParams {
+            method: Method::from_name(method).map_err(to_py)?,
+            max_iterations,
+            tolerance,
+            strict,
+            relaxation,
+        };
+        inner.validate().map_err(to_py)?;
+        Ok(Self { inner })
+    }
+
+    /// Algorithm name.
+    #[getter]
+    fn method(&self) -> &'static str {
+        self.inner.method.name()
+    }
+
+    /// Iteration cap.
+    #[getter]
+    fn max_iterations(&self) -> usize {
+        self.inner.max_iterations
+    }
+
+    /// Dimensionless residual tolerance.
+    #[getter]
+    fn tolerance(&self) -> f64 {
+        self.inner.tolerance
+    }
+
+    /// Raise `SolverError` at the cap instead of returning the last iterate.
+    #[getter]
+    fn strict(&self) -> bool {
+        self.inner.strict
+    }
+
+    /// Over-relaxation factor of the XPBD sweeps, in (0, 2).
+    #[getter]
+    fn relaxation(&self) -> f64 {
+        self.inner.relaxation
+    }
+
+    fn __repr__(&self) -> String {
+        let p = &self.inner;
+        format!(
+            "SolverParams(method={:?}, max_iterations={}, tolerance={:e}, strict={}, relaxation={})",
+            p.method.name(),
+            p.max_iterations,
+            p.tolerance,
+            if p.strict { "True" } else { "False" },
+            p.relaxation
+        )
+    }
+}
+
+/// What the last solve did.
+#[pyclass(name = "SolveReport", module = "medic", frozen)]
+pub struct PySolveReport {
+    inner: SolveReport,
+}
+
+#[pymethods]
+impl PySolveReport {
+    /// Algorithm name.
+    #[getter]
+    fn method(&self) -> &'static str {
+        self.inner.method.name()
+    }
+
+    /// Iterations run.
+    #[getter]
+    fn iterations(&self) -> usize {
+        self.inner.iterations
+    }
+
+    /// Whether the residual reached the tolerance.
+    #[getter]
+    fn converged(&self) -> bool {
+        self.inner.converged
+    }
+
+    /// Final dimensionless residual.
+    #[getter]
+    fn residual(&self) -> f64 {
+        self.inner.residual
+    }
+
+    /// Residual before the first iteration and after each one (float64, iterations + 1).
+    #[getter]
+    fn residual_history<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.inner.residual_history)
+    }
+
+    /// Seconds since the solve started at each entry of `residual_history`.
+    #[getter]
+    fn time_history<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.inner.time_history)
+    }
+
+    fn __repr__(&self) -> String {
+        let r = &self.inner;
+        format!(
+            "SolveReport(method={:?}, iterations={}, converged={}, residual={:e})",
+            r.method.name(),
+            r.iterations,
+            if r.converged { "True" } else { "False" },
+            r.residual
+        )
+    }
+}
+
+/// Quasi-static simulator of a tissue mesh with a fixed attachment and an end-effector coupling.
+#[pyclass(name = "Simulator", module = "medic")]
+pub struct PySimulator {
+    inner: Simulator,
+    mesh: Py<PyTetMesh>,
+}
+
+#[pymethods]
+impl PySimulator {
+    #[new]
+    #[pyo3(signature = (mesh, fixed, *, material = None, params = None))]
+    fn new(
+        py: Python<'_>,
+        mesh: Py<PyTetMesh>,
+        fixed: &Bound<'_, PyAny>,
+        material: Option<PyRef<'_, PyMaterial>>,
+        params: Option<PyRef<'_, PySolverParams>>,
+    ) -> PyResult<Self> {
+        let fixed = arrays::indices(fixed, "fixed", Arg::Parameter)?;
+        let core_mesh = mesh.get().inner.clone();
+        let material = material.map_or_else(Material::default, |m| m.inner);
+        let params = params.map_or_else(SolverParams::default, |p| p.inner);
+        let inner = detached(py, || Simulator::new(core_mesh, &fixed, material, params))?;
+        Ok(Self { inner, mesh })
+    }
+
+    /// The mesh.
+    #[getter]
+    fn mesh(&self, py: Python<'_>) -> Py<PyTetMesh> {
+        self.mesh.clone_ref(py)
+    }
+
+    /// The material.
+    #[getter]
+    fn material(&self) -> PyMaterial {
+        PyMaterial {
+            inner: self.inner.material(),
+        }
+    }
+
+    /// The solver settings (assignable).
+    #[getter]
+    fn params(&self) -> PySolverParams {
+        PySolverParams {
+            inner: self.inner.params(),
+        }
+    }
+
+    #[setter]
+    fn set_params(&mut self, params: PyRef<'_, PySolverParams>) -> PyResult<()> {
+        self.inner.set_params(params.inner).map_err(to_py)
+    }
+
+    /// Couples surface face `face` (or every surface vertex within `radius` m of its centroid)
+    /// to the end effector at state `x` (default: rest); p0 becomes the face centroid.
+    #[pyo3(signature = (face, *, radius = None, x = None))]
+    fn couple(
+        &mut self,
+        py: Python<'_>,
+        face: usize,
+        radius: Option<f64>,
+        x: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        let x = match x {
+            Some(x) => arrays::points(x, "x", Arg::Parameter)?,
+            None => self.inner.mesh().vertices().to_vec(),
+        };
+        let sim = &mut self.inner;
+        detached(py, || sim.couple(&x, face, radius))
+    }
+
+    /// Removes the coupling.
+    fn uncouple(&mut self) {
+        self.inner.uncouple();
+    }
+
+    /// p0 (3,) in metres, or None when nothing is coupled.
+    #[getter]
+    fn p0<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.inner
+            .boundary()
+            .contact_origin()
+            .map(|p| PyArray1::from_slice(py, p.as_slice()))
+    }
+
+    /// Ids of the coupled vertices.
+    #[getter]
+    fn coupled_vertices<'py>(&self, py: Python<'py>) -> Bound<'py, PyAny> {
+        arrays::indices_to_py(py, self.inner.boundary().coupled())
+    }
+
+    /// Ids of the free vertices (neither fixed nor coupled).
+    #[getter]
+    fn free_vertices<'py>(&self, py: Python<'py>) -> Bound<'py, PyAny> {
+        arrays::indices_to_py(py, self.inner.boundary().free())
+    }
+
+    /// x = f(x_prev, p): the equilibrium reached from `x_prev` (N, 3) with the end effector at
+    /// `p` (3,), metres.
+    fn solve<'py>(
+        &mut self,
+        py: Python<'py>,
+        x_prev: &Bound<'py, PyAny>,
+        p: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let x_prev = arrays::points(x_prev, "x_prev", Arg::Parameter)?;
+        let p = arrays::point(p, "p", Arg::Parameter)?;
+        let sim = &mut self.inner;
+        let x = detached(py, || sim.solve(&x_prev, &p))?;
+        arrays::points_to_py(py, &x)
+    }
+
+    /// Report of the last solve (None before the first).
+    #[getter]
+    fn last_report(&self) -> Option<PySolveReport> {
+        self.inner
+            .last_report()
+            .map(|r| PySolveReport { inner: r.clone() })
+    }
+
+    /// Energy (J) of `x` with the boundary conditions for `p` imposed.
+    fn energy(&self, py: Python<'_>, x: &Bound<'_, PyAny>, p: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let x = arrays::points(x, "x", Arg::Parameter)?;
+        let p = arrays::point(p, "p", Arg::Parameter)?;
+        let sim = &self.inner;
+        detached(py, || sim.energy(&x, &p))
+    }
+
+    /// dE/dx (N, 3) in newtons with the boundary conditions for `p` imposed (rows of fixed and
+    /// coupled vertices are the reactions on them).
+    fn gradient<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        p: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let x = arrays::points(x, "x", Arg::Parameter)?;
+        let p = arrays::point(p, "p", Arg::Parameter)?;
+        let sim = &self.inner;
+        let g = detached(py, || sim.gradient(&x, &p))?;
+        arrays::points_to_py(py, &g)
+    }
+
+    /// Dimensionless residual: max free-vertex |dE/dx| / characteristic edge force.
+    fn residual(&self, py: Python<'_>, x: &Bound<'_, PyAny>, p: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let x = arrays::points(x, "x", Arg::Parameter)?;
+        let p = arrays::point(p, "p", Arg::Parameter)?;
+        let sim = &self.inner;
+        detached(py, || sim.residual(&x, &p))
+    }
+
+    /// The force (N) that strains an edge by 100 %, the residual's scale.
+    #[getter]
+    fn characteristic_force(&self) -> f64 {
+        self.inner.energy_terms().characteristic_force()
+    }
+}
+
+/// Adds the classes.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyMaterial>()?;
+    m.add_class::<PySolverParams>()?;
+    m.add_class::<PySolveReport>()?;
+    m.add_class::<PySimulator>()?;
+    Ok(())
+}

@@ -1,0 +1,42 @@
+//! The one mapping from core errors to Python exceptions, and the wrapper that runs core calls
+//! without the GIL and turns a Rust panic into `MedicError` instead of a crash.
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use medic_core::dynamics::SolverError;
+use medic_core::CoreError;
+use pyo3::prelude::*;
+
+use crate::exceptions::{MEDIC_ERROR, MESH_ERROR, PARAMETER_ERROR, SOLVER_ERROR};
+
+/// The exception for a core error.
+pub fn to_py(error: impl Into<CoreError>) -> PyErr {
+    let error = error.into();
+    let message = error.to_string();
+    match error {
+        CoreError::Mesh(_) => MESH_ERROR.err(message),
+        CoreError::Solver(SolverError::InvalidParameter(_) | SolverError::InvalidInput(_)) => {
+            PARAMETER_ERROR.err(message)
+        }
+        CoreError::Solver(SolverError::NotConverged { .. }) => SOLVER_ERROR.err(message),
+    }
+}
+
+/// Runs `f` with the GIL released; a core error or a panic becomes a Python exception.
+pub fn detached<T, E, F>(py: Python<'_>, f: F) -> PyResult<T>
+where
+    T: Send,
+    E: Into<CoreError> + Send,
+    F: FnOnce() -> Result<T, E> + Send,
+{
+    match py.detach(|| catch_unwind(AssertUnwindSafe(f))) {
+        Ok(result) => result.map_err(to_py),
+        Err(panic) => {
+            let detail = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(MEDIC_ERROR.err(format!("internal error in medic core: {detail}")))
+        }
+    }
+}

@@ -1,0 +1,35 @@
+"""medic: MEDiC robotic dissection assistance (paper: shared/paper/medic.tex).
+
+The tissue model lives in the Rust core (``medic._core``); this package re-exports it and adds
+the Python-side pieces (mesh generators and I/O in :mod:`medic.mesh`, the CLI).
+"""
+
+from medic._core import (
+    Material,
+    MedicError,
+    MeshError,
+    MeshWarning,
+    ParameterError,
+    Simulator,
+    SolveReport,
+    SolverError,
+    SolverParams,
+    TetMesh,
+    __version__,
+)
+from medic import mesh
+
+__all__ = [
+    "Material",
+    "MedicError",
+    "MeshError",
+    "MeshWarning",
+    "ParameterError",
+    "Simulator",
+    "SolveReport",
+    "SolverError",
+    "SolverParams",
+    "TetMesh",
+    "__version__",
+    "mesh",
+]
