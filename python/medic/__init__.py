@@ -4,12 +4,18 @@ The tissue model lives in the Rust core (``medic._core``); this package re-expor
 the Python-side pieces (mesh generators and I/O in :mod:`medic.mesh`, the CLI).
 """
 
+from medic import mesh
 from medic._core import (
+    GeometryError,
     Material,
     MedicError,
     MeshError,
     MeshWarning,
     ParameterError,
+    PerceptionError,
+    RobotError,
+    SafetyViolation,
+    SceneError,
     Simulator,
     SolveReport,
     SolverError,
@@ -17,14 +23,18 @@ from medic._core import (
     TetMesh,
     __version__,
 )
-from medic import mesh
 
 __all__ = [
+    "GeometryError",
     "Material",
     "MedicError",
     "MeshError",
     "MeshWarning",
     "ParameterError",
+    "PerceptionError",
+    "RobotError",
+    "SafetyViolation",
+    "SceneError",
     "Simulator",
     "SolveReport",
     "SolverError",

@@ -1,9 +1,10 @@
 """``medic demo`` (preview): what the project can do so far, on the built-in P1 groove phantom.
 
 Only the tissue model exists yet: no stereo images, APS or visual servoing. The demo couples a
-face on the left wall of the groove, pulls it away from the crease in 0.8 mm control steps
-(the paper's per-step limit), solves each quasi-static equilibrium warm-started from the last,
-and reports the solver's work, the reaction force and how far the groove opened.
+face on the flat top just left of the groove, drags it away from the crease in 0.8 mm control
+steps (the paper's per-step limit), solves each quasi-static equilibrium warm-started from the
+last, and reports the solver's work, the reaction force, how far the groove opened and whether
+any tet inverted.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from medic import Material, Simulator
-from medic.mesh import groove_phantom, save
+from medic.mesh import groove_phantom, inverted_tets, nearest_surface_face, save
 
 STEP = 0.8e-3
 """Per-step end-effector displacement (m), the paper's limit (§V-C)."""
@@ -43,10 +44,7 @@ def run_demo(out: Path) -> dict:
     crease = nearest([centre, mid_y, top - depth])
     left, right = nearest([centre - width, mid_y, top]), nearest([centre + width, mid_y, top])
 
-    faces = mesh.surface_faces
-    centroids = rest[faces].mean(axis=1)
-    target = np.array([centre - width / 2, mid_y, top - depth / 2])
-    face = int(np.argmin(np.linalg.norm(centroids - target, axis=1)))
+    face = nearest_surface_face(mesh, [centre - width - 0.003, mid_y, top])
     sim.couple(face)
     p0 = sim.p0
     direction = np.array([-1.0, 0.0, 0.0])
@@ -54,10 +52,12 @@ def run_demo(out: Path) -> dict:
     print("medic demo — PREVIEW: the tissue model alone (no perception, APS or servoing yet)")
     print(
         f"P1 groove phantom ({ANGLE_DEG:.0f}°): {mesh.n_vertices} vertices, {mesh.n_tets} tets; "
-        f"pulling face {face} on the left wall away from the crease"
+        f"dragging face {face} (top, left of the groove) away from the crease"
     )
-    print(f"{'step':>4} {'push mm':>8} {'iters':>6} {'residual':>10} {'ms':>8} "
-          f"{'reaction N':>11} {'opening °':>10}")
+    print(
+        f"{'step':>4} {'push mm':>8} {'iters':>6} {'residual':>10} {'ms':>8} "
+        f"{'reaction N':>11} {'opening °':>10}"
+    )
     x = rest
     rows = []
     opening0 = groove_opening_deg(rest, crease, left, right)
@@ -75,11 +75,14 @@ def run_demo(out: Path) -> dict:
             "time_ms": report.time_history[-1] * 1e3,
             "reaction_N": float(np.linalg.norm(reaction)),
             "opening_deg": groove_opening_deg(x, crease, left, right),
+            "inverted_tets": int(inverted_tets(mesh, x).size),
         }
         rows.append(row)
-        print(f"{step:>4} {row['push_mm']:>8.1f} {row['iterations']:>6} "
-              f"{row['residual']:>10.2e} {row['time_ms']:>8.1f} {row['reaction_N']:>11.4f} "
-              f"{row['opening_deg']:>10.2f}")
+        print(
+            f"{step:>4} {row['push_mm']:>8.1f} {row['iterations']:>6} "
+            f"{row['residual']:>10.2e} {row['time_ms']:>8.1f} {row['reaction_N']:>11.4f} "
+            f"{row['opening_deg']:>10.2f} {row['inverted_tets']:>8}"
+        )
     summary = {
         "preview": "tissue model only; the MEDiC loop is not built yet",
         "mesh": {"vertices": mesh.n_vertices, "tets": mesh.n_tets},

@@ -21,7 +21,9 @@ __all__ = [
     "box",
     "from_heightfield",
     "groove_phantom",
+    "inverted_tets",
     "load",
+    "nearest_surface_face",
     "save",
 ]
 
@@ -82,6 +84,21 @@ def bottom_vertices(mesh: TetMesh, *, tolerance: float = 1e-9) -> np.ndarray:
     """Ids of the vertices within ``tolerance`` m of the mesh's lowest z (the table)."""
     z = mesh.vertices[:, 2]
     return np.flatnonzero(z <= z.min() + tolerance)
+
+
+def nearest_surface_face(mesh: TetMesh, point: ArrayLike, x: ArrayLike | None = None) -> int:
+    """Index (into ``mesh.surface_faces``) of the face whose centroid at state ``x`` (default
+    rest) is nearest ``point`` (3,) m."""
+    positions = mesh.vertices if x is None else np.asarray(x, dtype=np.float64)
+    centroids = positions[mesh.surface_faces].mean(axis=1)
+    return int(np.argmin(np.linalg.norm(centroids - np.asarray(point, dtype=np.float64), axis=1)))
+
+
+def inverted_tets(mesh: TetMesh, x: ArrayLike) -> np.ndarray:
+    """Ids of the tets whose signed volume at state ``x`` (N, 3) m is not positive."""
+    positions = np.asarray(x, dtype=np.float64)
+    a, b, c, d = (positions[mesh.tets[:, i]] for i in range(4))
+    return np.flatnonzero(np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) <= 0.0)
 
 
 def load(path: str | os.PathLike[str]) -> TetMesh:

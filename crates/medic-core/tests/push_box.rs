@@ -22,7 +22,10 @@ fn two_millimetre_push_converges_and_is_a_minimum() {
     let p = centroid(&mesh, face) + Vector3::new(0.0, 0.0, -0.002);
     let x = sim.solve(mesh.vertices(), &p).unwrap();
     let report = sim.last_report().unwrap();
-    println!("iterations {} residual {:e}", report.iterations, report.residual);
+    println!(
+        "iterations {} residual {:e}",
+        report.iterations, report.residual
+    );
     assert!(report.converged && report.residual <= 1e-8, "{report:?}");
 
     // Random perturbations of the free vertices never lower the energy. ε = 1e-6 m: the
@@ -93,7 +96,9 @@ fn mirrored_push_gives_mirrored_state() {
     sim.couple(mesh.vertices(), face, None).unwrap();
     let x = sim.solve(mesh.vertices(), &(c + push)).unwrap();
     sim.couple(mesh.vertices(), mirrored_face, None).unwrap();
-    let y = sim.solve(mesh.vertices(), &(mirror(&c) + mirrored_push)).unwrap();
+    let y = sim
+        .solve(mesh.vertices(), &(mirror(&c) + mirrored_push))
+        .unwrap();
     let gap = (0..x.len())
         .map(|v| (mirror(&x[v]) - y[image[v]]).norm())
         .fold(0.0, f64::max);

@@ -48,7 +48,11 @@ fn checked<T: numpy::Element + Copy>(
     let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
     if !kinds.contains(kind.as_str()) {
         let found: String = array.getattr("dtype")?.str()?.extract()?;
-        let wanted = if kinds.contains('f') { "real numbers" } else { "integers" };
+        let wanted = if kinds.contains('f') {
+            "real numbers"
+        } else {
+            "integers"
+        };
         return Err(arg.err(format!("{name} must hold {wanted}, got dtype {found}")));
     }
     let array = np.call_method1("ascontiguousarray", (array, dtype))?;
@@ -61,7 +65,10 @@ fn checked<T: numpy::Element + Copy>(
 
 fn check_shape(shape: &[usize], expected: &[Option<usize>], name: &str, arg: Arg) -> PyResult<()> {
     let fits = shape.len() == expected.len()
-        && shape.iter().zip(expected).all(|(s, e)| e.is_none_or(|e| *s == e));
+        && shape
+            .iter()
+            .zip(expected)
+            .all(|(s, e)| e.is_none_or(|e| *s == e));
     if fits {
         return Ok(());
     }
@@ -124,14 +131,18 @@ pub fn indices(obj: &Bound<'_, PyAny>, name: &str, arg: Arg) -> PyResult<Vec<usi
     check_shape(&a.shape, &[None], name, arg)?;
     a.values
         .iter()
-        .map(|&i| usize::try_from(i).map_err(|_| arg.err(format!("{name} has a negative index {i}"))))
+        .map(|&i| {
+            usize::try_from(i).map_err(|_| arg.err(format!("{name} has a negative index {i}")))
+        })
         .collect()
 }
 
 /// (N, 3) float64 array from points.
 pub fn points_to_py<'py>(py: Python<'py>, x: &[Vector3<f64>]) -> PyResult<Bound<'py, PyAny>> {
     let flat: Vec<f64> = x.iter().flat_map(|v| [v.x, v.y, v.z]).collect();
-    Ok(PyArray1::from_vec(py, flat).reshape([x.len(), 3])?.into_any())
+    Ok(PyArray1::from_vec(py, flat)
+        .reshape([x.len(), 3])?
+        .into_any())
 }
 
 /// (M, K) int64 array from index rows.
@@ -140,7 +151,9 @@ pub fn rows_to_py<'py, const K: usize>(
     rows: &[[usize; K]],
 ) -> PyResult<Bound<'py, PyAny>> {
     let flat: Vec<i64> = rows.iter().flatten().map(|&i| i as i64).collect();
-    Ok(PyArray1::from_vec(py, flat).reshape([rows.len(), K])?.into_any())
+    Ok(PyArray1::from_vec(py, flat)
+        .reshape([rows.len(), K])?
+        .into_any())
 }
 
 /// 1-D int64 array from indices.

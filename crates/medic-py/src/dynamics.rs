@@ -1,5 +1,5 @@
 //! Bindings of `medic_core::dynamics`: `Material`, `SolverParams`, `SolveReport`, `Simulator`.
-use medic_core::dynamics::{Material, Method, SolveReport, Simulator, SolverParams};
+use medic_core::dynamics::{Material, Method, Simulator, SolveReport, SolverParams};
 use numpy::PyArray1;
 use pyo3::prelude::*;
 
@@ -319,7 +319,12 @@ impl PySimulator {
     }
 
     /// Dimensionless residual: max free-vertex |dE/dx| / characteristic edge force.
-    fn residual(&self, py: Python<'_>, x: &Bound<'_, PyAny>, p: &Bound<'_, PyAny>) -> PyResult<f64> {
+    fn residual(
+        &self,
+        py: Python<'_>,
+        x: &Bound<'_, PyAny>,
+        p: &Bound<'_, PyAny>,
+    ) -> PyResult<f64> {
         let x = arrays::points(x, "x", Arg::Parameter)?;
         let p = arrays::point(p, "p", Arg::Parameter)?;
         let sim = &self.inner;

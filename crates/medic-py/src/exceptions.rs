@@ -69,6 +69,31 @@ pub static SOLVER_ERROR: ExceptionClass = ExceptionClass::new(
     "SolverError",
     "A solver failed: no convergence in strict mode, a factorization that is not positive definite.",
 );
+/// Invalid geometric input (targets, cameras, poses).
+pub static GEOMETRY_ERROR: ExceptionClass = ExceptionClass::new(
+    "GeometryError",
+    "Invalid geometric input: coincident or off-surface targets, bad poses or cameras (also a ValueError).",
+);
+/// Stereo, segmentation or reconstruction failed on the data given.
+pub static PERCEPTION_ERROR: ExceptionClass = ExceptionClass::new(
+    "PerceptionError",
+    "Perception failed: no valid disparity, no tissue in the mask, a point cloud too sparse to mesh.",
+);
+/// The robot (or its client) failed or is unavailable.
+pub static ROBOT_ERROR: ExceptionClass = ExceptionClass::new(
+    "RobotError",
+    "The arm or its client failed: not installed, stale data, a command that was not executed.",
+);
+/// A command was refused by the safety limits.
+pub static SAFETY_VIOLATION: ExceptionClass = ExceptionClass::new(
+    "SafetyViolation",
+    "A command was refused because it would break a safety limit (step, workspace, watchdog).",
+);
+/// A scene file is malformed.
+pub static SCENE_ERROR: ExceptionClass = ExceptionClass::new(
+    "SceneError",
+    "A scene file is malformed or names unknown keys (also a ValueError).",
+);
 /// Warning: the mesh was repaired (tets reoriented).
 pub static MESH_WARNING: ExceptionClass = ExceptionClass::new(
     "MeshWarning",
@@ -80,10 +105,18 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     MEDIC_ERROR.create(m, &[py.get_type::<PyException>()])?;
     let root = MEDIC_ERROR.get(py);
-    let value_error = py.get_type::<PyValueError>();
-    MESH_ERROR.create(m, &[root.clone(), value_error.clone()])?;
-    PARAMETER_ERROR.create(m, &[root.clone(), value_error])?;
-    SOLVER_ERROR.create(m, &[root])?;
+    let bad_input = [root.clone(), py.get_type::<PyValueError>()];
+    for class in [&MESH_ERROR, &PARAMETER_ERROR, &GEOMETRY_ERROR, &SCENE_ERROR] {
+        class.create(m, &bad_input)?;
+    }
+    for class in [
+        &SOLVER_ERROR,
+        &PERCEPTION_ERROR,
+        &ROBOT_ERROR,
+        &SAFETY_VIOLATION,
+    ] {
+        class.create(m, std::slice::from_ref(&root))?;
+    }
     MESH_WARNING.create(m, &[py.get_type::<PyUserWarning>()])?;
     Ok(())
 }

@@ -25,7 +25,9 @@ impl Colouring {
             for &(t, _) in adjacency.tets(v) {
                 taken.extend(mesh.tets()[t].iter().filter_map(|&u| colour[u]));
             }
-            let c = (0..).find(|c| !taken.contains(c)).expect("a free colour exists");
+            let c = (0..)
+                .find(|c| !taken.contains(c))
+                .expect("a free colour exists");
             colour[v] = Some(c);
             if c == colouring.vertices.len() {
                 colouring.vertices.push(Vec::new());

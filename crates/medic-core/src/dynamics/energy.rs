@@ -117,12 +117,7 @@ impl ElasticEnergy {
     }
 
     /// max_v |∂E/∂x_v| / F over the vertices `free` (0 when there are none).
-    pub fn residual(
-        &self,
-        x: &[Vector3<f64>],
-        rotations: &[Matrix3<f64>],
-        free: &[usize],
-    ) -> f64 {
+    pub fn residual(&self, x: &[Vector3<f64>], rotations: &[Matrix3<f64>], free: &[usize]) -> f64 {
         free.par_iter()
             .map(|&v| self.vertex_gradient(x, rotations, v).norm())
             .reduce(|| 0.0, f64::max)
@@ -183,7 +178,11 @@ mod tests {
                 scale = scale.max(analytic[v][k].abs());
             }
         }
-        assert!(error / scale <= 1e-6, "relative gradient error {:e}", error / scale);
+        assert!(
+            error / scale <= 1e-6,
+            "relative gradient error {:e}",
+            error / scale
+        );
     }
 
     #[test]

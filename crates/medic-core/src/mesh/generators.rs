@@ -77,9 +77,20 @@ pub fn heightfield(field: &Heightfield) -> Result<TetMesh, MeshError> {
             for ix in 0..nx - 1 {
                 let flip = [ix & 1, iy & 1, k & 1];
                 let corner = |bits: [usize; 3]| {
-                    id(ix + (bits[0] ^ flip[0]), iy + (bits[1] ^ flip[1]), k + (bits[2] ^ flip[2]))
+                    id(
+                        ix + (bits[0] ^ flip[0]),
+                        iy + (bits[1] ^ flip[1]),
+                        k + (bits[2] ^ flip[2]),
+                    )
                 };
-                for order in [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]] {
+                for order in [
+                    [0, 1, 2],
+                    [0, 2, 1],
+                    [1, 0, 2],
+                    [1, 2, 0],
+                    [2, 0, 1],
+                    [2, 1, 0],
+                ] {
                     let mut bits = [0usize; 3];
                     let mut tet = [corner(bits); 4];
                     for (step, axis) in order.into_iter().enumerate() {
@@ -156,15 +167,18 @@ pub fn groove_phantom(
         )));
     }
     let xs = subdivide(
-        &[0.0, centre - half_width, centre, centre + half_width, size[0]],
+        &[
+            0.0,
+            centre - half_width,
+            centre,
+            centre + half_width,
+            size[0],
+        ],
         cell,
     );
     let ys = subdivide(&[0.0, size[1]], cell);
     let top = |x: f64| size[2] - depth * (1.0 - (x - centre).abs() / half_width).max(0.0);
-    let z: Vec<f64> = ys
-        .iter()
-        .flat_map(|_| xs.iter().map(|&x| top(x)))
-        .collect();
+    let z: Vec<f64> = ys.iter().flat_map(|_| xs.iter().map(|&x| top(x))).collect();
     let mesh = heightfield(&Heightfield {
         xs: &xs,
         ys: &ys,
@@ -202,7 +216,9 @@ fn check_axis(name: &str, values: &[f64]) -> Result<(), MeshError> {
         return Err(invalid(format!("{name} needs at least 2 values")));
     }
     if !values.iter().all(|v| v.is_finite()) || values.windows(2).any(|w| w[1] <= w[0]) {
-        return Err(invalid(format!("{name} must be finite and strictly increasing")));
+        return Err(invalid(format!(
+            "{name} must be finite and strictly increasing"
+        )));
     }
     Ok(())
 }
@@ -211,7 +227,9 @@ fn check_positive(name: &str, value: f64) -> Result<(), MeshError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(invalid(format!("{name} must be finite and > 0, got {value}")))
+        Err(invalid(format!(
+            "{name} must be finite and > 0, got {value}"
+        )))
     }
 }
 

@@ -21,7 +21,10 @@ pub(super) fn validate(
     if tets.is_empty() {
         return Err(MeshError::Empty { what: "tets" });
     }
-    if let Some(vertex) = vertices.iter().position(|v| !v.iter().all(|c| c.is_finite())) {
+    if let Some(vertex) = vertices
+        .iter()
+        .position(|v| !v.iter().all(|c| c.is_finite()))
+    {
         return Err(MeshError::NonFinite { vertex });
     }
     let n = vertices.len();
@@ -43,8 +46,9 @@ pub(super) fn validate(
         let [a, b, c, d] = ids;
         let volume = tet_signed_volume(&vertices[a], &vertices[b], &vertices[c], &vertices[d]);
         let relative = volume.abs() / regular_tet_volume(vertices, &ids);
-        // A repeated index gives volume exactly 0, so it is caught here too.
-        if !(relative >= MIN_RELATIVE_VOLUME) {
+        // A repeated index gives volume exactly 0, so it is caught here too (NaN cannot occur:
+        // coordinates are finite and a repeated vertex still has a positive mean edge).
+        if relative.is_nan() || relative < MIN_RELATIVE_VOLUME {
             return Err(MeshError::DegenerateTet {
                 tet: t,
                 volume,

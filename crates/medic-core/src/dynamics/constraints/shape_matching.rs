@@ -58,7 +58,12 @@ impl ShapeMatchingConstraints {
     }
 
     /// The four constraint vectors C_{t,i} (m) at `x` with rotation `rotation`.
-    pub fn values(&self, x: &[Vector3<f64>], t: usize, rotation: &Matrix3<f64>) -> [Vector3<f64>; 4] {
+    pub fn values(
+        &self,
+        x: &[Vector3<f64>],
+        t: usize,
+        rotation: &Matrix3<f64>,
+    ) -> [Vector3<f64>; 4] {
         let tet = &self.tets[t];
         let centroid = centroid(x, tet);
         let q = &self.rest_offsets[t];
@@ -67,7 +72,11 @@ impl ShapeMatchingConstraints {
 
     /// ½ k_t Σ_i |C_{t,i}|² (J).
     pub fn energy(&self, x: &[Vector3<f64>], t: usize, rotation: &Matrix3<f64>) -> f64 {
-        let sum: f64 = self.values(x, t, rotation).iter().map(|c| c.norm_squared()).sum();
+        let sum: f64 = self
+            .values(x, t, rotation)
+            .iter()
+            .map(|c| c.norm_squared())
+            .sum();
         0.5 * self.stiffness[t] * sum
     }
 
