@@ -5,6 +5,7 @@
 //! newtons); positions are `nalgebra::Vector3<f64>` per vertex.
 #![warn(missing_docs)]
 
+pub mod diff;
 pub mod dynamics;
 mod error;
 pub mod mesh;

@@ -17,7 +17,9 @@ pub fn to_py(error: impl Into<CoreError>) -> PyErr {
         CoreError::Solver(SolverError::InvalidParameter(_) | SolverError::InvalidInput(_)) => {
             PARAMETER_ERROR.err(message)
         }
-        CoreError::Solver(SolverError::NotConverged { .. }) => SOLVER_ERROR.err(message),
+        CoreError::Solver(
+            SolverError::NotConverged { .. } | SolverError::NotPositiveDefinite(_),
+        ) => SOLVER_ERROR.err(message),
     }
 }
 

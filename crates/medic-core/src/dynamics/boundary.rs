@@ -53,31 +53,7 @@ impl Boundary {
         face: usize,
         radius: Option<f64>,
     ) -> Result<(), SolverError> {
-        let faces = mesh.surface_faces();
-        let tri = faces.get(face).ok_or_else(|| {
-            SolverError::InvalidInput(format!(
-                "face {face} out of range (surface has {} faces)",
-                faces.len()
-            ))
-        })?;
-        let centroid = (x[tri[0]] + x[tri[1]] + x[tri[2]]) / 3.0;
-        let mut members: Vec<usize> = match radius {
-            None => tri.to_vec(),
-            Some(r) if r.is_finite() && r > 0.0 => mesh
-                .surface_vertices()
-                .iter()
-                .copied()
-                .filter(|&v| (x[v] - centroid).norm() <= r)
-                .chain(tri.iter().copied())
-                .collect(),
-            Some(r) => {
-                return Err(SolverError::InvalidInput(format!(
-                    "contact radius must be finite and > 0 m, got {r}"
-                )))
-            }
-        };
-        members.sort_unstable();
-        members.dedup();
+        let (mut members, centroid) = contact_patch(mesh, x, face, radius)?;
         members.retain(|&v| !self.is_fixed[v]);
         self.coupled_origin = members.iter().map(|&v| x[v]).collect();
         self.coupled = members;
@@ -113,17 +89,36 @@ impl Boundary {
         &self.free
     }
 
-    /// Imposes the conditions on `x` for end-effector position `p` (m).
-    pub fn apply(&self, x: &mut [Vector3<f64>], rest: &[Vector3<f64>], p: &Vector3<f64>) {
+    /// Puts the fixed vertices of `x` at rest.
+    pub fn apply_fixed(&self, x: &mut [Vector3<f64>], rest: &[Vector3<f64>]) {
         for (v, xv) in x.iter_mut().enumerate() {
             if self.is_fixed[v] {
                 *xv = rest[v];
             }
         }
+    }
+
+    /// Imposes the conditions on `x` for end-effector position `p` (m).
+    pub fn apply(&self, x: &mut [Vector3<f64>], rest: &[Vector3<f64>], p: &Vector3<f64>) {
+        self.apply_fixed(x, rest);
         let shift = p - self.contact_origin;
         for (&v, origin) in self.coupled.iter().zip(&self.coupled_origin) {
             x[v] = origin + shift;
         }
+    }
+
+    /// A mask of the coupled vertices.
+    pub fn coupled_mask(&self) -> Vec<bool> {
+        let mut mask = vec![false; self.is_fixed.len()];
+        for &v in &self.coupled {
+            mask[v] = true;
+        }
+        mask
+    }
+
+    /// Whether each vertex is fixed.
+    pub fn fixed_mask(&self) -> &[bool] {
+        &self.is_fixed
     }
 
     fn update_free(&mut self) {
@@ -133,4 +128,44 @@ impl Boundary {
         }
         self.free = (0..prescribed.len()).filter(|&v| !prescribed[v]).collect();
     }
+}
+
+/// The vertices a contact at surface face `face` couples at state `x`: the face's three, or with
+/// `radius` (m) every surface vertex within that distance of its centroid (sorted), and the
+/// centroid p₀.
+///
+/// # Errors
+/// [`SolverError::InvalidInput`] for a face out of range or a non-positive radius.
+pub fn contact_patch(
+    mesh: &TetMesh,
+    x: &[Vector3<f64>],
+    face: usize,
+    radius: Option<f64>,
+) -> Result<(Vec<usize>, Vector3<f64>), SolverError> {
+    let faces = mesh.surface_faces();
+    let tri = faces.get(face).ok_or_else(|| {
+        SolverError::InvalidInput(format!(
+            "face {face} out of range (surface has {} faces)",
+            faces.len()
+        ))
+    })?;
+    let centroid = (x[tri[0]] + x[tri[1]] + x[tri[2]]) / 3.0;
+    let mut members: Vec<usize> = match radius {
+        None => tri.to_vec(),
+        Some(r) if r.is_finite() && r > 0.0 => mesh
+            .surface_vertices()
+            .iter()
+            .copied()
+            .filter(|&v| (x[v] - centroid).norm() <= r)
+            .chain(tri.iter().copied())
+            .collect(),
+        Some(r) => {
+            return Err(SolverError::InvalidInput(format!(
+                "contact radius must be finite and > 0 m, got {r}"
+            )))
+        }
+    };
+    members.sort_unstable();
+    members.dedup();
+    Ok((members, centroid))
 }

@@ -92,7 +92,7 @@ impl ElasticEnergy {
     }
 
     /// The block Gauss–Seidel step of vertex v: −B⁻¹ ∂E/∂x_v with B the positive definite
-    /// 3×3 block of [`DistanceConstraints::vertex_block`] and
+    /// 3×3 block of [`DistanceConstraints::hessian_block`] (projected) and
     /// [`ShapeMatchingConstraints::vertex_block`].
     pub fn vertex_step(
         &self,
@@ -102,7 +102,7 @@ impl ElasticEnergy {
     ) -> Vector3<f64> {
         let mut block = Matrix3::zeros();
         for &(e, _) in self.adjacency.edges(v) {
-            block += self.distance.vertex_block(x, e);
+            block += self.distance.hessian_block(x, e, true);
         }
         for &(t, _) in self.adjacency.tets(v) {
             block += self.shape.vertex_block(t);

@@ -9,6 +9,9 @@ pub enum SolverError {
     /// A state, end-effector position or index argument is malformed (shape, NaN, range).
     #[error("invalid input: {0}")]
     InvalidInput(String),
+    /// A Hessian that should be positive definite is not (its Cholesky failed).
+    #[error("not positive definite: {0}")]
+    NotPositiveDefinite(String),
     /// `strict` solve hit the iteration cap before the residual reached the tolerance.
     #[error(
         "solver did not converge: residual {residual:.3e} > tolerance {tolerance:.1e} after \

@@ -8,6 +8,7 @@ pub mod constraints;
 mod energy;
 mod error;
 mod material;
+mod newton;
 mod params;
 mod polar;
 mod simulator;

@@ -4,8 +4,10 @@ use super::SolverError;
 /// Which algorithm minimises the energy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Method {
-    /// Quasi-static XPBD as vertex-block Gauss–Seidel over graph colours (see [`super::xpbd`]).
+    /// Quasi-static XPBD as vertex-block Gauss–Seidel over graph colours (module `xpbd`).
     Xpbd,
+    /// Newton with PSD-projected element Hessians and line search (module `newton`).
+    Newton,
 }
 
 impl Method {
@@ -13,6 +15,7 @@ impl Method {
     pub fn name(self) -> &'static str {
         match self {
             Method::Xpbd => "xpbd",
+            Method::Newton => "newton",
         }
     }
 
@@ -23,8 +26,9 @@ impl Method {
     pub fn from_name(name: &str) -> Result<Self, SolverError> {
         match name {
             "xpbd" => Ok(Method::Xpbd),
+            "newton" => Ok(Method::Newton),
             other => Err(SolverError::InvalidParameter(format!(
-                "unknown solver method {other:?} (available: \"xpbd\")"
+                "unknown solver method {other:?} (available: \"xpbd\", \"newton\")"
             ))),
         }
     }
@@ -102,4 +106,31 @@ pub struct SolveReport {
     pub residual_history: Vec<f64>,
     /// Wall time (s) since the solve started, at each entry of `residual_history`.
     pub time_history: Vec<f64>,
+    /// CG iterations of the linear solves (Newton; 0 for XPBD).
+    pub linear_iterations: usize,
+    /// Fresh numeric factorizations (Newton; 0 for XPBD).
+    pub factorizations: usize,
+}
+
+impl SolveReport {
+    /// An empty report for `method`.
+    pub fn new(method: Method) -> Self {
+        Self {
+            method,
+            iterations: 0,
+            converged: false,
+            residual: f64::INFINITY,
+            residual_history: Vec::new(),
+            time_history: Vec::new(),
+            linear_iterations: 0,
+            factorizations: 0,
+        }
+    }
+
+    /// Appends a residual and its time stamp (s).
+    pub fn record(&mut self, residual: f64, seconds: f64) {
+        self.residual = residual;
+        self.residual_history.push(residual);
+        self.time_history.push(seconds);
+    }
 }

@@ -4,9 +4,20 @@ use std::sync::Arc;
 
 use nalgebra::{Matrix3, Vector3};
 
+use super::boundary::contact_patch;
 use super::colouring::Colouring;
-use super::{xpbd, Boundary, ElasticEnergy, Material, SolveReport, SolverError, SolverParams};
+use super::newton::{self, NewtonProblem};
+use super::{
+    xpbd, Boundary, ElasticEnergy, Material, Method, SolveReport, SolverError, SolverParams,
+};
+use crate::diff::{
+    jacobian_rhs, per_vertex, AttachmentJacobian, Curvature, HessianMatrix, HessianPattern,
+    LinearSolveReport, ReusingSolver,
+};
 use crate::mesh::TetMesh;
+
+/// Relative residual to which CG solves the Jacobian system when it reuses a factorization.
+pub const JACOBIAN_TOLERANCE: f64 = 1e-10;
 
 /// Quasi-static simulator of one tissue mesh.
 #[derive(Debug, Clone)]
@@ -18,7 +29,10 @@ pub struct Simulator {
     boundary: Boundary,
     colouring: Colouring,
     rotations: Vec<Matrix3<f64>>,
+    pattern: HessianPattern,
+    linear: ReusingSolver,
     last_report: Option<SolveReport>,
+    last_jacobian_report: Option<LinearSolveReport>,
 }
 
 impl Simulator {
@@ -39,6 +53,7 @@ impl Simulator {
         let boundary = Boundary::new(mesh.n_vertices(), fixed)?;
         let colouring = Colouring::new(&mesh, energy.adjacency(), boundary.free());
         let rotations = vec![Matrix3::identity(); mesh.tets().len()];
+        let pattern = HessianPattern::new(&mesh, boundary.fixed_mask())?;
         Ok(Self {
             mesh,
             material,
@@ -47,7 +62,10 @@ impl Simulator {
             boundary,
             colouring,
             rotations,
+            pattern,
+            linear: ReusingSolver::default(),
             last_report: None,
+            last_jacobian_report: None,
         })
     }
 
@@ -99,14 +117,14 @@ impl Simulator {
     ) -> Result<(), SolverError> {
         self.check_state(x)?;
         self.boundary.couple(&self.mesh, x, face, radius)?;
-        self.recolour();
+        self.coupling_changed();
         Ok(())
     }
 
     /// Removes the end-effector coupling.
     pub fn uncouple(&mut self) {
         self.boundary.uncouple();
-        self.recolour();
+        self.coupling_changed();
     }
 
     /// f(x_prev, p): imposes the boundary conditions for end-effector position `p` (m) on
@@ -123,14 +141,31 @@ impl Simulator {
         p: &Vector3<f64>,
     ) -> Result<Vec<Vector3<f64>>, SolverError> {
         let mut x = self.constrained(x_prev, p)?;
-        let report = xpbd::solve(
-            &self.energy,
-            &self.colouring,
-            self.boundary.free(),
-            &self.params,
-            &mut x,
-            &mut self.rotations,
-        );
+        let report = match self.params.method {
+            Method::Xpbd => xpbd::solve(
+                &self.energy,
+                &self.colouring,
+                self.boundary.free(),
+                &self.params,
+                &mut x,
+                &mut self.rotations,
+            ),
+            Method::Newton => {
+                let problem = NewtonProblem {
+                    energy: &self.energy,
+                    pattern: &self.pattern,
+                    free: self.boundary.free(),
+                    is_coupled: &self.boundary.coupled_mask(),
+                };
+                newton::solve(
+                    &problem,
+                    &self.params,
+                    &mut self.linear,
+                    &mut x,
+                    &mut self.rotations,
+                )?
+            }
+        };
         let failed = self.params.strict && !report.converged;
         let (iterations, residual) = (report.iterations, report.residual);
         self.last_report = Some(report);
@@ -147,6 +182,95 @@ impl Simulator {
     /// The report of the last [`Simulator::solve`].
     pub fn last_report(&self) -> Option<&SolveReport> {
         self.last_report.as_ref()
+    }
+
+    /// J_d = dx/dp (one 3×3 block per vertex, `[v][(k, axis)] = ∂x_{v,k}/∂p_axis`) at `x` with
+    /// the boundary conditions for `p` imposed, by implicit differentiation with the exact
+    /// Hessian (DESIGN.md §3). Coupled rows are I, fixed rows 0. The last factorization is
+    /// reused as a CG preconditioner (to [`JACOBIAN_TOLERANCE`]) and renewed when CG struggles.
+    ///
+    /// # Errors
+    /// [`SolverError::InvalidInput`] for a malformed state or when nothing is coupled;
+    /// [`SolverError::NotPositiveDefinite`] when the exact Hessian is not positive definite.
+    pub fn jacobian(
+        &mut self,
+        x: &[Vector3<f64>],
+        p: &Vector3<f64>,
+    ) -> Result<Vec<Matrix3<f64>>, SolverError> {
+        if self.boundary.coupled().is_empty() {
+            return Err(SolverError::InvalidInput(
+                "nothing is coupled: call couple() before jacobian()".into(),
+            ));
+        }
+        let x = self.constrained(x, p)?;
+        let rotations = self.rotations_at(&x);
+        let matrix = HessianMatrix::assemble(
+            &self.pattern,
+            &self.energy,
+            &x,
+            &rotations,
+            &self.boundary.coupled_mask(),
+            Curvature::Exact,
+        );
+        let mut columns = jacobian_rhs(&matrix);
+        let report = self
+            .linear
+            .solve(&self.pattern, &matrix, &mut columns, JACOBIAN_TOLERANCE)?;
+        self.last_jacobian_report = Some(report);
+        let mut jacobian = per_vertex(&self.pattern, x.len(), &columns);
+        // Exactly I by definition (CG leaves them at I only to its tolerance).
+        for &v in self.boundary.coupled() {
+            jacobian[v] = Matrix3::identity();
+        }
+        Ok(jacobian)
+    }
+
+    /// What the last [`Simulator::jacobian`] did (CG iterations, fresh factorization).
+    pub fn last_jacobian_report(&self) -> Option<&LinearSolveReport> {
+        self.last_jacobian_report.as_ref()
+    }
+
+    /// H₀ — the exact Hessian at `x` with only the attachment fixed — factored once, for the
+    /// J_d of any candidate contact (the Schur identity of DESIGN.md §3).
+    ///
+    /// # Errors
+    /// [`SolverError::InvalidInput`] for a malformed state;
+    /// [`SolverError::NotPositiveDefinite`] when H₀ is not positive definite.
+    pub fn attachment_jacobian(
+        &self,
+        x: &[Vector3<f64>],
+    ) -> Result<AttachmentJacobian, SolverError> {
+        self.check_state(x)?;
+        let mut x = x.to_vec();
+        self.boundary.apply_fixed(&mut x, self.mesh.vertices());
+        let rotations = self.rotations_at(&x);
+        let nothing = vec![false; x.len()];
+        let matrix = HessianMatrix::assemble(
+            &self.pattern,
+            &self.energy,
+            &x,
+            &rotations,
+            &nothing,
+            Curvature::Exact,
+        );
+        AttachmentJacobian::new(&self.pattern, &matrix)
+    }
+
+    /// J_d of a contact at `face` (optionally with `radius`) at state `x`, from the factored H₀
+    /// of [`Simulator::attachment_jacobian`] at the same `x`, without refactoring.
+    ///
+    /// # Errors
+    /// [`SolverError::InvalidInput`] for a bad face or radius, or a patch of fixed vertices.
+    pub fn candidate_jacobian(
+        &self,
+        h0: &AttachmentJacobian,
+        x: &[Vector3<f64>],
+        face: usize,
+        radius: Option<f64>,
+    ) -> Result<Vec<Matrix3<f64>>, SolverError> {
+        self.check_state(x)?;
+        let (vertices, _) = contact_patch(&self.mesh, x, face, radius)?;
+        h0.candidate(&self.pattern, x.len(), &vertices)
     }
 
     /// E (J) of `x` with the boundary conditions for `p` imposed.
@@ -222,7 +346,8 @@ impl Simulator {
         Ok(())
     }
 
-    fn recolour(&mut self) {
+    fn coupling_changed(&mut self) {
         self.colouring = Colouring::new(&self.mesh, self.energy.adjacency(), self.boundary.free());
+        self.linear.invalidate();
     }
 }

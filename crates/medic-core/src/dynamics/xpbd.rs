@@ -27,27 +27,19 @@ pub(super) fn solve(
     rotations: &mut [Matrix3<f64>],
 ) -> SolveReport {
     let start = Instant::now();
+    let mut report = SolveReport::new(Method::Xpbd);
     energy.update_rotations(x, rotations);
     let mut residual = energy.residual(x, rotations, free);
-    let mut residual_history = vec![residual];
-    let mut time_history = vec![start.elapsed().as_secs_f64()];
-    let mut iterations = 0;
-    while residual > params.tolerance && iterations < params.max_iterations {
+    report.record(residual, start.elapsed().as_secs_f64());
+    while residual > params.tolerance && report.iterations < params.max_iterations {
         sweep(energy, colouring, params.relaxation, x, rotations);
         energy.update_rotations(x, rotations);
         residual = energy.residual(x, rotations, free);
-        iterations += 1;
-        residual_history.push(residual);
-        time_history.push(start.elapsed().as_secs_f64());
+        report.iterations += 1;
+        report.record(residual, start.elapsed().as_secs_f64());
     }
-    SolveReport {
-        method: Method::Xpbd,
-        iterations,
-        converged: residual <= params.tolerance,
-        residual,
-        residual_history,
-        time_history,
-    }
+    report.converged = residual <= params.tolerance;
+    report
 }
 
 /// One Gauss–Seidel pass over all colours, each step scaled by `relaxation` (SOR).

@@ -61,15 +61,19 @@ impl DistanceConstraints {
         d * (self.stiffness[e] * (length - self.rest_length[e]) / length)
     }
 
-    /// The 3×3 block ∂²(½kC²)/∂x_i² = k [n nᵀ + (1 − L/l)(I − n nᵀ)] with the transverse
-    /// factor clamped at 0 (compressed edge), so the block is positive semi-definite.
-    pub fn vertex_block(&self, x: &[Vector3<f64>], e: usize) -> Matrix3<f64> {
+    /// K = ∂²(½kC²)/∂x_i² = k [n nᵀ + (1 − L/l)(I − n nᵀ)] (N/m); the edge's Hessian is
+    /// [K, −K; −K, K]. With `projected`, the transverse factor is clamped at 0 (a compressed
+    /// edge), which is exactly the projection of the edge Hessian onto the PSD cone.
+    pub fn hessian_block(&self, x: &[Vector3<f64>], e: usize, projected: bool) -> Matrix3<f64> {
         let [i, j] = self.edges[e];
         let d = x[i] - x[j];
         let length = d.norm();
         let n = d / length;
         let nn = n * n.transpose();
-        let transverse = (1.0 - self.rest_length[e] / length).max(0.0);
+        let mut transverse = 1.0 - self.rest_length[e] / length;
+        if projected {
+            transverse = transverse.max(0.0);
+        }
         (nn + (Matrix3::identity() - nn) * transverse) * self.stiffness[e]
     }
 }

@@ -2,7 +2,10 @@
 //! q_i = X_i − C_t, C_{t,i} = x_i − c_t − R_t q_i and E_t = ½ k_t Σ_i |C_{t,i}|², with
 //! R_t = polar(A_t), A_t = Σ_i (x_i − c_t) q_iᵀ, and k_t = E_s V_t / Σ_i |q_i|².
 //!
-//! R_t minimises E_t over rotations, so ∂E_t/∂x_i = k_t C_{t,i} exactly (no dR/dx term).
+//! R_t minimises E_t over rotations, so ∂E_t/∂x_i = k_t C_{t,i} exactly (no dR/dx term). The
+//! Hessian does need dR/dx: with S = Rᵀ A and G = tr(S) I − S, dR = R [ω]× where
+//! ω = G⁻¹ axial(Rᵀ dA − dAᵀ R), which gives the blocks
+//! ∂²E_t/∂x_i∂x_j = k_t [(δ_ij − ¼) I − P_i G⁻¹ P_jᵀ], P_i = R [q_i]×.
 use nalgebra::{Matrix3, Vector3};
 
 use super::super::polar_rotation;
@@ -93,11 +96,81 @@ impl ShapeMatchingConstraints {
         c * self.stiffness[t]
     }
 
+    /// The 4×4 blocks (N/m) of the tet's Hessian at `x` with `rotation` = polar(A_t(x)),
+    /// including the derivative of the rotation. With `projected`, G⁻¹ is replaced by the Z that
+    /// makes the element Hessian the nearest positive semi-definite one: on the 9-dim space of
+    /// non-translating motions the Hessian is k (I − Bᵀ G⁻¹ B), B = [P_1ᵀ … P_4ᵀ], whose
+    /// non-trivial eigenvalues are k (1 − λ_a) with λ_a = eig(G^{-½} C G^{-½}), C = B Bᵀ =
+    /// Σ(|q|² I − q qᵀ); clamping λ_a at 1 gives Z = G^{-½} V diag(min(1, 1/λ_a)) Vᵀ G^{-½}
+    /// (Z = 0 where G is not positive definite, an inverted tet).
+    pub fn hessian(
+        &self,
+        x: &[Vector3<f64>],
+        t: usize,
+        rotation: &Matrix3<f64>,
+        projected: bool,
+    ) -> [[Matrix3<f64>; 4]; 4] {
+        let tet = &self.tets[t];
+        let q = &self.rest_offsets[t];
+        let centroid = centroid(x, tet);
+        let mut a = Matrix3::zeros();
+        for (v, qi) in tet.iter().zip(q) {
+            a += (x[*v] - centroid) * qi.transpose();
+        }
+        let s = rotation.transpose() * a;
+        let s = (s + s.transpose()) * 0.5;
+        let g = Matrix3::identity() * s.trace() - s;
+        let z = if projected {
+            projected_curvature(&g, q)
+        } else {
+            g.try_inverse().unwrap_or_else(Matrix3::zeros)
+        };
+        let p = q.map(|qi| rotation * qi.cross_matrix());
+        let k = self.stiffness[t];
+        let mut blocks = [[Matrix3::zeros(); 4]; 4];
+        for i in 0..4 {
+            let pz = p[i] * z;
+            for j in 0..4 {
+                let delta = if i == j { 0.75 } else { -0.25 };
+                blocks[i][j] = (Matrix3::identity() * delta - pz * p[j].transpose()) * k;
+            }
+        }
+        blocks
+    }
+
     /// ∂²E_t/∂x_i² with R_t held fixed: k_t Σ_l (δ_li − ¼)² I = ¾ k_t I. It bounds the exact
     /// block from above (R_t minimises E_t), so Gauss–Seidel steps with it do not overshoot.
     pub fn vertex_block(&self, t: usize) -> Matrix3<f64> {
         Matrix3::identity() * (0.75 * self.stiffness[t])
     }
+}
+
+/// Z of [`ShapeMatchingConstraints::hessian`] for the projected Hessian.
+fn projected_curvature(g: &Matrix3<f64>, q: &[Vector3<f64>; 4]) -> Matrix3<f64> {
+    let spread: Matrix3<f64> = q.iter().map(|qi| qi * qi.transpose()).sum();
+    let c = Matrix3::identity() * spread.trace() - spread;
+    // Fast path: λ_max ≤ 1 ⇔ G − C ⪰ 0, and then the exact Hessian is already PSD.
+    let slack = Matrix3::identity() * (1e-12 * g.trace().abs());
+    if (g - c + slack).cholesky().is_some() {
+        return g.try_inverse().unwrap_or_else(Matrix3::zeros);
+    }
+    let eigen = g.symmetric_eigen();
+    if eigen.eigenvalues.iter().any(|&e| e <= 0.0) {
+        return Matrix3::zeros();
+    }
+    let inv_sqrt = eigen.eigenvectors
+        * Matrix3::from_diagonal(&eigen.eigenvalues.map(|e| 1.0 / e.sqrt()))
+        * eigen.eigenvectors.transpose();
+    let m = inv_sqrt * c * inv_sqrt;
+    let inner = m.symmetric_eigen();
+    let clamp = inner
+        .eigenvalues
+        .map(|l| if l > 1.0 { 1.0 / l } else { 1.0 });
+    inv_sqrt
+        * inner.eigenvectors
+        * Matrix3::from_diagonal(&clamp)
+        * inner.eigenvectors.transpose()
+        * inv_sqrt
 }
 
 fn centroid(x: &[Vector3<f64>], tet: &[usize; 4]) -> Vector3<f64> {

@@ -1,0 +1,16 @@
+//! Second-order machinery (DESIGN.md §3 "Deformation Jacobian", "Cost"): the sparse Hessian of
+//! the energy assembled into faer with a pattern and symbolic Cholesky built once per mesh, the
+//! reusable factorization with preconditioned CG, and J_d = dx/dp by implicit differentiation.
+mod assembly;
+mod cg;
+mod factor;
+mod jacobian;
+mod pattern;
+mod reuse;
+
+pub use assembly::{Curvature, HessianMatrix};
+pub use cg::{pcg, CgOutcome};
+pub use factor::Factorization;
+pub use jacobian::{jacobian_rhs, per_vertex, AttachmentJacobian};
+pub use pattern::HessianPattern;
+pub use reuse::{LinearSolveReport, ReusePolicy, ReusingSolver};

@@ -1,0 +1,120 @@
+//! Newton's method on the energy (DESIGN.md §3 "Forward model"): search directions from the
+//! per-element PSD-projected Hessian (solved with factorization reuse), backtracking line
+//! search on E, stopping at the same dimensionless residual as XPBD.
+use std::time::Instant;
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::{ElasticEnergy, Method, SolveReport, SolverError, SolverParams};
+use crate::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
+
+/// Relative accuracy of each Newton system (inexact Newton forcing term).
+const FORCING: f64 = 1e-4;
+/// Armijo constant and the most step halvings per line search.
+const ARMIJO: f64 = 1e-4;
+const MAX_HALVINGS: usize = 30;
+
+/// What Newton needs besides the state: the energy, the pattern, which vertices are free and
+/// coupled, and the reusable linear solver.
+pub(super) struct NewtonProblem<'a> {
+    pub energy: &'a ElasticEnergy,
+    pub pattern: &'a HessianPattern,
+    pub free: &'a [usize],
+    pub is_coupled: &'a [bool],
+}
+
+/// Iterates from `x` (boundary conditions applied) to the residual tolerance or the cap.
+///
+/// # Errors
+/// [`SolverError::NotPositiveDefinite`] if the projected Hessian cannot be factored.
+pub(super) fn solve(
+    problem: &NewtonProblem,
+    params: &SolverParams,
+    linear: &mut ReusingSolver,
+    x: &mut [Vector3<f64>],
+    rotations: &mut [Matrix3<f64>],
+) -> Result<SolveReport, SolverError> {
+    let NewtonProblem {
+        energy,
+        pattern,
+        free,
+        is_coupled,
+    } = *problem;
+    let start = Instant::now();
+    let mut report = SolveReport::new(Method::Newton);
+    energy.update_rotations(x, rotations);
+    let mut residual = energy.residual(x, rotations, free);
+    report.record(residual, start.elapsed().as_secs_f64());
+    let n = pattern.n_dofs();
+    while residual > params.tolerance && report.iterations < params.max_iterations {
+        let hessian = HessianMatrix::assemble(
+            pattern,
+            energy,
+            x,
+            rotations,
+            is_coupled,
+            Curvature::Projected,
+        );
+        let gradient = energy.gradient(x, rotations);
+        let mut direction = vec![0.0; n];
+        for &v in free {
+            let b = pattern
+                .vertex_block(v)
+                .expect("free vertices are not fixed");
+            for k in 0..3 {
+                direction[3 * b + k] = -gradient[v][k];
+            }
+        }
+        let linear_report = linear.solve(pattern, &hessian, &mut direction, FORCING)?;
+        report.linear_iterations += linear_report.cg_iterations;
+        report.factorizations += usize::from(linear_report.factorized);
+        line_search(energy, pattern, free, &gradient, &direction, x, rotations);
+        residual = energy.residual(x, rotations, free);
+        report.iterations += 1;
+        report.record(residual, start.elapsed().as_secs_f64());
+    }
+    report.converged = residual <= params.tolerance;
+    Ok(report)
+}
+
+/// Backtracking on E along `direction` (DOF order) from `x`; leaves `x` and `rotations` at the
+/// accepted point. A slack of round-off size lets the last steps near the minimum through.
+fn line_search(
+    energy: &ElasticEnergy,
+    pattern: &HessianPattern,
+    free: &[usize],
+    gradient: &[Vector3<f64>],
+    direction: &[f64],
+    x: &mut [Vector3<f64>],
+    rotations: &mut [Matrix3<f64>],
+) {
+    let step = |v: usize| {
+        let b = pattern
+            .vertex_block(v)
+            .expect("free vertices are not fixed");
+        Vector3::new(direction[3 * b], direction[3 * b + 1], direction[3 * b + 2])
+    };
+    let slope: f64 = free.iter().map(|&v| gradient[v].dot(&step(v))).sum();
+    let e0 = energy.value(x, rotations);
+    let origin: Vec<Vector3<f64>> = free.iter().map(|&v| x[v]).collect();
+    let mut trial_rotations = rotations.to_vec();
+    let mut alpha = 1.0;
+    for _ in 0..MAX_HALVINGS {
+        for (&v, o) in free.iter().zip(&origin) {
+            x[v] = o + step(v) * alpha;
+        }
+        trial_rotations.copy_from_slice(rotations);
+        energy.update_rotations(x, &mut trial_rotations);
+        let e = energy.value(x, &trial_rotations);
+        if e <= e0 + ARMIJO * alpha * slope + 1e-13 * e0.abs() {
+            rotations.copy_from_slice(&trial_rotations);
+            return;
+        }
+        alpha *= 0.5;
+    }
+    // No decrease found: stay put (the caller sees the residual unchanged and stops at the cap).
+    for (&v, o) in free.iter().zip(&origin) {
+        x[v] = *o;
+    }
+    energy.update_rotations(x, rotations);
+}

@@ -1,0 +1,239 @@
+//! The exact Hessian and J_d = dx/dp against central finite differences; the Schur-identity
+//! J_d of candidate faces; CG reuse; Newton against XPBD.
+mod common;
+
+use common::{box_scene, centroid, simulator, top_face_near};
+use medic_core::diff::{Curvature, HessianMatrix, HessianPattern};
+use medic_core::dynamics::{Method, Simulator, SolverError, SolverParams};
+use nalgebra::{Matrix3, Vector3};
+
+fn newton(sim: &mut Simulator) {
+    let params = SolverParams {
+        method: Method::Newton,
+        ..SolverParams::default()
+    };
+    sim.set_params(params).unwrap();
+}
+
+fn relative_frobenius(a: &[Matrix3<f64>], b: &[Matrix3<f64>]) -> f64 {
+    let diff: f64 = a.iter().zip(b).map(|(a, b)| (a - b).norm_squared()).sum();
+    let norm: f64 = b.iter().map(|b| b.norm_squared()).sum();
+    (diff / norm).sqrt()
+}
+
+/// Central differences of the converged forward model: solves from `x` at p ± h e_k.
+fn finite_difference_jacobian(
+    sim: &mut Simulator,
+    x: &[Vector3<f64>],
+    p: &Vector3<f64>,
+    h: f64,
+) -> Vec<Matrix3<f64>> {
+    let mut jacobian = vec![Matrix3::zeros(); x.len()];
+    for axis in 0..3 {
+        let mut offset = Vector3::zeros();
+        offset[axis] = h;
+        let plus = sim.solve(x, &(p + offset)).unwrap();
+        assert!(sim.last_report().unwrap().residual <= 1e-10);
+        let minus = sim.solve(x, &(p - offset)).unwrap();
+        assert!(sim.last_report().unwrap().residual <= 1e-10);
+        for v in 0..x.len() {
+            let column = (plus[v] - minus[v]) / (2.0 * h);
+            jacobian[v].set_column(axis, &column);
+        }
+    }
+    jacobian
+}
+
+#[test]
+fn exact_hessian_matches_differences_of_the_gradient() {
+    let (mesh, fixed) = box_scene();
+    let sim = simulator(&mesh, &fixed);
+    let energy = sim.energy_terms();
+    let pattern = HessianPattern::new(&mesh, sim.boundary().fixed_mask()).unwrap();
+    // A deformed state: twist, stretch and a deterministic jitter of ~0.4 mm.
+    let x: Vec<Vector3<f64>> = mesh
+        .vertices()
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            if fixed.contains(&i) {
+                return *v;
+            }
+            let jitter = |k: usize| ((i * 7919 + k * 104_729) % 1000) as f64 / 1000.0 - 0.5;
+            let a = 10.0 * v.z;
+            Vector3::new(
+                v.x * a.cos() - v.y * a.sin() + 8e-4 * jitter(0),
+                v.x * a.sin() + v.y * a.cos() + 8e-4 * jitter(1),
+                0.9 * v.z + 8e-4 * jitter(2),
+            )
+        })
+        .collect();
+    let rotations_at = |x: &[Vector3<f64>]| {
+        let mut r = vec![Matrix3::identity(); mesh.tets().len()];
+        energy.update_rotations(x, &mut r);
+        r
+    };
+    let nothing = vec![false; x.len()];
+    let matrix = HessianMatrix::assemble(
+        &pattern,
+        energy,
+        &x,
+        &rotations_at(&x),
+        &nothing,
+        Curvature::Exact,
+    );
+    let n = pattern.n_dofs();
+    let h = 1e-7;
+    let (mut error, mut scale) = (0.0f64, 0.0f64);
+    let mut unit = vec![0.0; n];
+    let mut column = vec![0.0; n];
+    for v in (0..x.len()).filter(|v| !fixed.contains(v)) {
+        let b = pattern.vertex_block(v).unwrap();
+        for k in 0..3 {
+            unit.fill(0.0);
+            unit[3 * b + k] = 1.0;
+            matrix.multiply(&pattern, &unit, &mut column);
+            let (mut plus, mut minus) = (x.clone(), x.clone());
+            plus[v][k] += h;
+            minus[v][k] -= h;
+            let gp = energy.gradient(&plus, &rotations_at(&plus));
+            let gm = energy.gradient(&minus, &rotations_at(&minus));
+            for u in (0..x.len()).filter(|u| !fixed.contains(u)) {
+                let bu = pattern.vertex_block(u).unwrap();
+                for l in 0..3 {
+                    let numeric = (gp[u][l] - gm[u][l]) / (2.0 * h);
+                    error = error.max((numeric - column[3 * bu + l]).abs());
+                    scale = scale.max(column[3 * bu + l].abs());
+                }
+            }
+        }
+    }
+    assert!(
+        error / scale <= 1e-6,
+        "relative Hessian error {:e}",
+        error / scale
+    );
+}
+
+#[test]
+fn jacobian_matches_finite_differences_at_rest_and_after_a_push() {
+    let (mesh, fixed) = box_scene();
+    let h = 1e-6; // m; the solves reach residual 1e-10, i.e. state errors ~1e-12 m
+    for (fx, fy) in [(0.012, 0.014), (0.02, 0.008), (0.006, 0.024)] {
+        let mut sim = simulator(&mesh, &fixed);
+        newton(&mut sim);
+        let face = top_face_near(&mesh, fx, fy);
+        sim.couple(mesh.vertices(), face, None).unwrap();
+        let p0 = centroid(&mesh, face);
+        let pushed_p = p0 + Vector3::new(0.001, -0.0005, -0.003);
+        let pushed = sim.solve(mesh.vertices(), &pushed_p).unwrap();
+        for (x, p) in [(mesh.vertices().to_vec(), p0), (pushed, pushed_p)] {
+            let analytic = sim.jacobian(&x, &p).unwrap();
+            let numeric = finite_difference_jacobian(&mut sim, &x, &p, h);
+            let error = relative_frobenius(&analytic, &numeric);
+            assert!(
+                error <= 1e-4,
+                "face {face}: relative Frobenius error {error:e}"
+            );
+            for &v in sim.boundary().coupled() {
+                assert_eq!(analytic[v], Matrix3::identity());
+            }
+            for &v in &fixed {
+                assert_eq!(analytic[v], Matrix3::zeros());
+            }
+        }
+    }
+}
+
+#[test]
+fn schur_identity_equals_direct_coupling() {
+    let (mesh, fixed) = box_scene();
+    let mut sim = simulator(&mesh, &fixed);
+    let x = mesh.vertices().to_vec();
+    let h0 = sim.attachment_jacobian(&x).unwrap();
+    let faces = mesh.surface_faces();
+    let mut checked = 0;
+    for face in (0..faces.len()).step_by(17) {
+        let Ok(schur) = sim.candidate_jacobian(&h0, &x, face, None) else {
+            continue; // all three vertices fixed (bottom faces)
+        };
+        sim.couple(&x, face, None).unwrap();
+        let p0 = sim.boundary().contact_origin().unwrap();
+        let direct = sim.jacobian(&x, &p0).unwrap();
+        let error = relative_frobenius(&schur, &direct);
+        assert!(error <= 1e-8, "face {face}: {error:e}");
+        checked += 1;
+    }
+    assert!(checked >= 10);
+}
+
+#[test]
+fn cg_with_reuse_matches_a_fresh_factorization() {
+    let (mesh, fixed) = box_scene();
+    let face = top_face_near(&mesh, 0.012, 0.014);
+    let p0 = centroid(&mesh, face);
+    let mut sim = simulator(&mesh, &fixed);
+    newton(&mut sim);
+    sim.couple(mesh.vertices(), face, None).unwrap();
+    let mut x = mesh.vertices().to_vec();
+    let mut reused = 0;
+    for step in 1..=5 {
+        let p = p0 + Vector3::new(0.0, 0.0, -0.0008 * step as f64);
+        x = sim.solve(&x, &p).unwrap();
+        let with_reuse = sim.jacobian(&x, &p).unwrap();
+        let report = *sim.last_jacobian_report().unwrap();
+        reused += usize::from(!report.factorized);
+        let mut fresh_sim = simulator(&mesh, &fixed);
+        fresh_sim.couple(mesh.vertices(), face, None).unwrap();
+        let fresh = fresh_sim.jacobian(&x, &p).unwrap();
+        assert!(fresh_sim.last_jacobian_report().unwrap().factorized);
+        let error = relative_frobenius(&with_reuse, &fresh);
+        assert!(error <= 1e-8, "step {step}: {error:e} ({report:?})");
+    }
+    assert!(
+        reused >= 3,
+        "the stale factorization was reused only {reused} times"
+    );
+}
+
+#[test]
+fn newton_and_xpbd_reach_the_same_state() {
+    let (mesh, fixed) = box_scene();
+    let face = top_face_near(&mesh, 0.012, 0.014);
+    let p = centroid(&mesh, face) + Vector3::new(0.0007, 0.0004, -0.002);
+    let mut xpbd = simulator(&mesh, &fixed);
+    xpbd.couple(mesh.vertices(), face, None).unwrap();
+    let a = xpbd.solve(mesh.vertices(), &p).unwrap();
+    let mut newton_sim = simulator(&mesh, &fixed);
+    newton(&mut newton_sim);
+    newton_sim.couple(mesh.vertices(), face, None).unwrap();
+    let b = newton_sim.solve(mesh.vertices(), &p).unwrap();
+    let report = newton_sim.last_report().unwrap();
+    assert!(report.converged && report.iterations < 20, "{report:?}");
+    let gap = a
+        .iter()
+        .zip(&b)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    assert!(gap <= 1e-7, "Newton and XPBD differ by {gap:e} m");
+}
+
+#[test]
+fn indefinite_hessian_raises_instead_of_returning_nan() {
+    let (mesh, fixed) = box_scene();
+    let mut sim = simulator(&mesh, &fixed);
+    let face = top_face_near(&mesh, 0.015, 0.015);
+    sim.couple(mesh.vertices(), face, None).unwrap();
+    // Squash everything to a third of its height: edges compressed threefold.
+    let squashed: Vec<Vector3<f64>> = mesh
+        .vertices()
+        .iter()
+        .map(|v| Vector3::new(v.x, v.y, v.z / 3.0))
+        .collect();
+    let p = centroid(&mesh, face);
+    let result = sim.jacobian(&squashed, &p);
+    assert!(
+        matches!(result, Err(SolverError::NotPositiveDefinite(_))),
+        "{result:?}"
+    );
+}
