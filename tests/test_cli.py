@@ -30,3 +30,8 @@ def test_unknown_command_exits_with_usage(capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["frobnicate"])
     assert exit_info.value.code == 2
+
+
+def test_replay_is_wired_into_the_cli(tmp_path, capsys):
+    assert main(["replay", str(tmp_path / "missing.jsonl")]) == 2
+    assert "medic replay" in capsys.readouterr().err

@@ -1,6 +1,9 @@
-//! Bindings of `medic_core::dynamics`: `Material`, `SolverParams`, `SolveReport`, `Simulator`.
+//! Bindings of `medic_core::dynamics` and `medic_core::diff`: `Material`, `SolverParams`,
+//! `SolveReport`, `Simulator` (with its Jacobians), `JacobianReport`, `AttachmentJacobian`.
+use medic_core::diff::{AttachmentJacobian, LinearSolveReport};
 use medic_core::dynamics::{Material, Method, Simulator, SolveReport, SolverParams};
-use numpy::PyArray1;
+use nalgebra::Matrix3;
+use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 
 use crate::arrays::{self, Arg};
@@ -163,16 +166,79 @@ impl PySolveReport {
         PyArray1::from_slice(py, &self.inner.time_history)
     }
 
+    /// CG iterations of Newton's linear solves (0 for XPBD).
+    #[getter]
+    fn linear_iterations(&self) -> usize {
+        self.inner.linear_iterations
+    }
+
+    /// Fresh numeric factorizations made during the solve (0 for XPBD).
+    #[getter]
+    fn factorizations(&self) -> usize {
+        self.inner.factorizations
+    }
+
     fn __repr__(&self) -> String {
         let r = &self.inner;
         format!(
-            "SolveReport(method={:?}, iterations={}, converged={}, residual={:e})",
+            "SolveReport(method={:?}, iterations={}, converged={}, residual={:e}, \
+             linear_iterations={}, factorizations={})",
             r.method.name(),
             r.iterations,
             if r.converged { "True" } else { "False" },
-            r.residual
+            r.residual,
+            r.linear_iterations,
+            r.factorizations
         )
     }
+}
+
+/// What the last `Simulator.jacobian` did.
+#[pyclass(name = "JacobianReport", module = "medic", frozen)]
+pub struct PyJacobianReport {
+    inner: LinearSolveReport,
+}
+
+#[pymethods]
+impl PyJacobianReport {
+    /// CG iterations over the three right-hand sides (0 when freshly factored).
+    #[getter]
+    fn cg_iterations(&self) -> usize {
+        self.inner.cg_iterations
+    }
+
+    /// Whether a fresh factorization was made.
+    #[getter]
+    fn factorized(&self) -> bool {
+        self.inner.factorized
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "JacobianReport(cg_iterations={}, factorized={})",
+            self.inner.cg_iterations,
+            if self.inner.factorized { "True" } else { "False" }
+        )
+    }
+}
+
+/// H0, the exact Hessian with only the attachment fixed, factored once at a state: the J_d of
+/// any candidate contact without refactoring (`Simulator.attachment_jacobian`).
+#[pyclass(name = "AttachmentJacobian", module = "medic", frozen)]
+pub struct PyAttachmentJacobian {
+    inner: AttachmentJacobian,
+    x: Vec<nalgebra::Vector3<f64>>,
+}
+
+/// (N, 3, 3) float64 from one 3×3 block per vertex.
+fn blocks_to_py<'py>(py: Python<'py>, blocks: &[Matrix3<f64>]) -> PyResult<Bound<'py, PyAny>> {
+    let flat: Vec<f64> = blocks
+        .iter()
+        .flat_map(|m| (0..3).flat_map(move |r| (0..3).map(move |c| m[(r, c)])))
+        .collect();
+    Ok(PyArray1::from_vec(py, flat)
+        .reshape([blocks.len(), 3, 3])?
+        .into_any())
 }
 
 /// Quasi-static simulator of a tissue mesh with a fixed attachment and an end-effector coupling.
@@ -331,6 +397,60 @@ impl PySimulator {
         detached(py, || sim.residual(&x, &p))
     }
 
+    /// dx/dp (N, 3, 3) at `x` with the boundary conditions for `p` imposed: `[v, k, a]` =
+    /// dx_{v,k}/dp_a, by implicit differentiation with the exact Hessian; coupled rows I, fixed 0.
+    fn jacobian<'py>(
+        &mut self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        p: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let x = arrays::points(x, "x", Arg::Parameter)?;
+        let p = arrays::point(p, "p", Arg::Parameter)?;
+        let sim = &mut self.inner;
+        let jacobian = detached(py, || sim.jacobian(&x, &p))?;
+        blocks_to_py(py, &jacobian)
+    }
+
+    /// Report of the last `jacobian` call (None before the first).
+    #[getter]
+    fn last_jacobian_report(&self) -> Option<PyJacobianReport> {
+        self.inner
+            .last_jacobian_report()
+            .map(|r| PyJacobianReport { inner: *r })
+    }
+
+    /// Factors H0 at state `x` (default rest) for `AttachmentJacobian.candidate`.
+    #[pyo3(signature = (x = None))]
+    fn attachment_jacobian(
+        &self,
+        py: Python<'_>,
+        x: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyAttachmentJacobian> {
+        let x = match x {
+            Some(x) => arrays::points(x, "x", Arg::Parameter)?,
+            None => self.inner.mesh().vertices().to_vec(),
+        };
+        let sim = &self.inner;
+        let inner = detached(py, || sim.attachment_jacobian(&x))?;
+        Ok(PyAttachmentJacobian { inner, x })
+    }
+
+    /// J_d (N, 3, 3) of a contact at `face` (or the surface patch within `radius` m), from the
+    /// factored H0 `h0` and at its state, by the Schur identity of DESIGN.md §3.
+    #[pyo3(signature = (h0, face, *, radius = None))]
+    fn candidate_jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        h0: &PyAttachmentJacobian,
+        face: usize,
+        radius: Option<f64>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let sim = &self.inner;
+        let jacobian = detached(py, || sim.candidate_jacobian(&h0.inner, &h0.x, face, radius))?;
+        blocks_to_py(py, &jacobian)
+    }
+
     /// The force (N) that strains an edge by 100 %, the residual's scale.
     #[getter]
     fn characteristic_force(&self) -> f64 {
@@ -344,5 +464,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySolverParams>()?;
     m.add_class::<PySolveReport>()?;
     m.add_class::<PySimulator>()?;
+    m.add_class::<PyJacobianReport>()?;
+    m.add_class::<PyAttachmentJacobian>()?;
     Ok(())
 }

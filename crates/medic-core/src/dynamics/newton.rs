@@ -1,6 +1,8 @@
-//! Newton's method on the energy (DESIGN.md §3 "Forward model"): search directions from the
-//! per-element PSD-projected Hessian (solved with factorization reuse), backtracking line
-//! search on E, stopping at the same dimensionless residual as XPBD.
+//! Newton's method on the energy (DESIGN.md §3 "Forward model"), stopping at the same
+//! dimensionless residual as XPBD. The search direction solves with the exact Hessian where it
+//! is positive definite (quadratic convergence near the minimum) and with the per-element
+//! PSD-projected Hessian where it is not; linear solves reuse the last factorization;
+//! backtracking line search on E.
 use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector3};
@@ -47,27 +49,40 @@ pub(super) fn solve(
     report.record(residual, start.elapsed().as_secs_f64());
     let n = pattern.n_dofs();
     while residual > params.tolerance && report.iterations < params.max_iterations {
-        let hessian = HessianMatrix::assemble(
-            pattern,
-            energy,
-            x,
-            rotations,
-            is_coupled,
-            Curvature::Projected,
-        );
         let gradient = energy.gradient(x, rotations);
-        let mut direction = vec![0.0; n];
+        let mut descent = vec![0.0; n];
         for &v in free {
-            let b = pattern
-                .vertex_block(v)
-                .expect("free vertices are not fixed");
+            let b = pattern.vertex_block(v).expect("free vertices are not fixed");
             for k in 0..3 {
-                direction[3 * b + k] = -gradient[v][k];
+                descent[3 * b + k] = -gradient[v][k];
             }
         }
-        let linear_report = linear.solve(pattern, &hessian, &mut direction, FORCING)?;
-        report.linear_iterations += linear_report.cg_iterations;
-        report.factorizations += usize::from(linear_report.factorized);
+        let mut direction = None;
+        for curvature in [Curvature::Exact, Curvature::Projected] {
+            let hessian =
+                HessianMatrix::assemble(pattern, energy, x, rotations, is_coupled, curvature);
+            let mut step = descent.clone();
+            match linear.solve(pattern, &hessian, &mut step, FORCING) {
+                Ok(linear_report) => {
+                    report.linear_iterations += linear_report.cg_iterations;
+                    report.factorizations += usize::from(linear_report.factorized);
+                    let slope: f64 = step.iter().zip(&descent).map(|(s, d)| -s * d).sum();
+                    if slope < 0.0 {
+                        direction = Some(step);
+                        break;
+                    }
+                }
+                Err(SolverError::NotPositiveDefinite(_)) if curvature == Curvature::Exact => {
+                    report.factorizations += 1;
+                }
+                Err(error) => return Err(error),
+            }
+        }
+        let direction = direction.ok_or_else(|| {
+            SolverError::NotPositiveDefinite(
+                "no descent direction from the projected Hessian".into(),
+            )
+        })?;
         line_search(energy, pattern, free, &gradient, &direction, x, rotations);
         residual = energy.residual(x, rotations, free);
         report.iterations += 1;

@@ -30,7 +30,7 @@ pub fn polar_rotation(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
         // (det ≈ 1) plain Newton keeps its quadratic rate.
         let det = x.determinant();
         let gamma = if (det - 1.0).abs() > 1e-2 {
-            det.abs().powf(-1.0 / 3.0)
+            1.0 / det.abs().cbrt()
         } else {
             1.0
         };
