@@ -1,10 +1,11 @@
-"""Convergence of the quasi-static XPBD solve on the groove phantom (issue 2's benchmark).
+"""Convergence of the quasi-static solves (XPBD and Newton) on the groove phantom.
 
-Prints, for the default model phantom (5 mm cells) and a 4 mm one, the iterations and wall time
-to reach residual 1e-4, 1e-6, 1e-8 (and the 1e-10 default) for a 3 mm push from rest and for
-one 0.8 mm control step warm-started from there; then the reaction force of a 1 mm push
-through a 4 mm-radius contact patch at 5, 4 and 2.5 mm cells (it should converge with
-refinement, since the stiffnesses are per unit volume).
+Prints, for the default model phantom (5 mm cells) and a 4 mm one and for each method, the
+iterations and wall time to reach residual 1e-4, 1e-6, 1e-8 (and the 1e-10 default) for a 3 mm
+push from rest and for one 0.8 mm control step warm-started from there (no Jacobian predictor:
+plain warm start); then the reaction force of a 1 mm push through a 4 mm-radius contact patch
+at 5, 4 and 2.5 mm cells (it should converge with refinement, since the stiffnesses are per unit
+volume).
 
     python benchmarks/solver_convergence.py [--json FILE]
 """
@@ -35,10 +36,10 @@ def first_reaching(report: medic.SolveReport, threshold: float) -> tuple[int, fl
     return int(hits[0]), float(report.time_history[hits[0]] * 1e3)
 
 
-def convergence_rows(cell: float) -> list[dict]:
+def convergence_rows(cell: float, method: str) -> list[dict]:
     phantom = groove_phantom(45.0, cell=cell)
     mesh = phantom.mesh
-    sim = medic.Simulator(mesh, phantom.fixed)
+    sim = medic.Simulator(mesh, phantom.fixed, params=medic.SolverParams(method=method))
     sim.couple(nearest_surface_face(mesh, WALL_POINT))
     away = np.array([-1.0, 0.0, 0.0])
     rows = []
@@ -52,6 +53,7 @@ def convergence_rows(cell: float) -> list[dict]:
                 {
                     "cell_mm": cell * 1e3,
                     "vertices": mesh.n_vertices,
+                    "method": method,
                     "case": case,
                     "residual": threshold,
                     "iterations": None if hit is None else hit[0],
@@ -87,17 +89,27 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", help="also write the rows to this file")
     args = parser.parse_args()
-    print(f"threads: {os.cpu_count()} cores; solver: {medic.SolverParams()!r}")
+    print(f"threads: {os.cpu_count()} cores; defaults: {medic.SolverParams()!r}")
     print(
         "\nIterations / ms to reach each residual (groove phantom 45°, left wall pulled along -x)"
     )
-    print(f"{'cell':>5} {'verts':>6} {'case':<20} " + " ".join(f"{t:>14.0e}" for t in THRESHOLDS))
-    convergence = convergence_rows(0.005) + convergence_rows(0.004)
-    for key in dict.fromkeys((r["cell_mm"], r["vertices"], r["case"]) for r in convergence):
+    header = f"{'cell':>5} {'verts':>6} {'method':<7} {'case':<20} "
+    print(header + " ".join(f"{t:>14.0e}" for t in THRESHOLDS))
+    convergence = [
+        row
+        for cell in (0.005, 0.004)
+        for method in ("xpbd", "newton")
+        for row in convergence_rows(cell, method)
+    ]
+    keys = ("cell_mm", "vertices", "method", "case")
+    for key in dict.fromkeys(tuple(r[k] for k in keys) for r in convergence):
         cells = []
-        for row in (r for r in convergence if (r["cell_mm"], r["vertices"], r["case"]) == key):
+        for row in (r for r in convergence if tuple(r[k] for k in keys) == key):
             cells.append("—" if row["ms"] is None else f"{row['iterations']} / {row['ms']:.0f}")
-        print(f"{key[0]:>5.1f} {key[1]:>6} {key[2]:<20} " + " ".join(f"{c:>14}" for c in cells))
+        print(
+            f"{key[0]:>5.1f} {key[1]:>6} {key[2]:<7} {key[3]:<20} "
+            + " ".join(f"{c:>14}" for c in cells)
+        )
     print("\nReaction force of a 1 mm push through a 4 mm-radius contact patch (flat top)")
     print(f"{'cell mm':>7} {'verts':>6} {'coupled':>7} {'iters':>6} {'F_z N':>9}")
     reactions = reaction_rows()

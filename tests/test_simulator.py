@@ -22,9 +22,11 @@ def top_face_near(mesh, xy):
     return int(np.argmin(distance))
 
 
-def test_push_converges_and_honours_boundary_conditions(scene):
+@pytest.mark.parametrize("method", ["xpbd", "newton"])
+def test_push_converges_and_honours_boundary_conditions(scene, method):
     mesh, fixed = scene
-    sim = medic.Simulator(mesh, fixed, material=medic.Material(4e3, 6e3))
+    params = medic.SolverParams(method=method)
+    sim = medic.Simulator(mesh, fixed, material=medic.Material(4e3, 6e3), params=params)
     assert sim.last_report is None and sim.p0 is None
     face = top_face_near(mesh, (0.012, 0.014))
     sim.couple(face)
@@ -34,7 +36,7 @@ def test_push_converges_and_honours_boundary_conditions(scene):
     x = sim.solve(mesh.vertices, sim.p0 + push)
     report = sim.last_report
     assert report.converged and report.residual <= 1e-10
-    assert report.method == "xpbd"
+    assert report.method == method
     assert len(report.residual_history) == report.iterations + 1
     assert np.all(np.diff(report.time_history) >= 0)
     np.testing.assert_array_equal(x[fixed], mesh.vertices[fixed])
@@ -86,14 +88,14 @@ def test_gradient_matches_central_differences_on_free_vertices(scene):
 
 def test_iteration_cap_reports_or_raises(scene):
     mesh, fixed = scene
-    params = medic.SolverParams(max_iterations=3)
+    params = medic.SolverParams(method="xpbd", max_iterations=3)
     sim = medic.Simulator(mesh, fixed, params=params)
     sim.couple(top_face_near(mesh, (0.015, 0.015)))
     p = sim.p0 + [0, 0, -0.002]
     x = sim.solve(mesh.vertices, p)
     assert np.all(np.isfinite(x))
     assert not sim.last_report.converged and sim.last_report.iterations == 3
-    sim.params = medic.SolverParams(max_iterations=3, strict=True)
+    sim.params = medic.SolverParams(method="xpbd", max_iterations=3, strict=True)
     with pytest.raises(medic.SolverError, match="did not converge"):
         sim.solve(mesh.vertices, p)
     assert not sim.last_report.converged
@@ -101,7 +103,7 @@ def test_iteration_cap_reports_or_raises(scene):
 
 def test_warm_start_needs_fewer_iterations(scene):
     mesh, fixed = scene
-    sim = medic.Simulator(mesh, fixed)
+    sim = medic.Simulator(mesh, fixed, params=medic.SolverParams(method="xpbd"))
     sim.couple(top_face_near(mesh, (0.015, 0.015)))
     x = sim.solve(mesh.vertices, sim.p0 + [0, 0, -0.002])
     cold = sim.last_report.iterations

@@ -6,6 +6,8 @@ the Python-side pieces (mesh generators and I/O in :mod:`medic.mesh`, the CLI).
 
 from medic import mesh
 from medic._core import (
+    AttachmentJacobian,
+    JacobianReport,
     GeometryError,
     Material,
     MedicError,
@@ -25,6 +27,8 @@ from medic._core import (
 )
 
 __all__ = [
+    "AttachmentJacobian",
+    "JacobianReport",
     "GeometryError",
     "Material",
     "MedicError",

@@ -4,16 +4,8 @@ mod common;
 
 use common::{box_scene, centroid, simulator, top_face_near};
 use medic_core::diff::{Curvature, HessianMatrix, HessianPattern};
-use medic_core::dynamics::{Method, Simulator, SolverError, SolverParams};
+use medic_core::dynamics::{Method, Simulator, SolverError};
 use nalgebra::{Matrix3, Vector3};
-
-fn newton(sim: &mut Simulator) {
-    let params = SolverParams {
-        method: Method::Newton,
-        ..SolverParams::default()
-    };
-    sim.set_params(params).unwrap();
-}
 
 fn relative_frobenius(a: &[Matrix3<f64>], b: &[Matrix3<f64>]) -> f64 {
     let diff: f64 = a.iter().zip(b).map(|(a, b)| (a - b).norm_squared()).sum();
@@ -47,7 +39,7 @@ fn finite_difference_jacobian(
 #[test]
 fn exact_hessian_matches_differences_of_the_gradient() {
     let (mesh, fixed) = box_scene();
-    let sim = simulator(&mesh, &fixed);
+    let sim = simulator(&mesh, &fixed, Method::Newton);
     let energy = sim.energy_terms();
     let pattern = HessianPattern::new(&mesh, sim.boundary().fixed_mask()).unwrap();
     // A deformed state: twist, stretch and a deterministic jitter of ~0.4 mm.
@@ -120,8 +112,7 @@ fn jacobian_matches_finite_differences_at_rest_and_after_a_push() {
     let (mesh, fixed) = box_scene();
     let h = 1e-6; // m; the solves reach residual 1e-10, i.e. state errors ~1e-12 m
     for (fx, fy) in [(0.012, 0.014), (0.02, 0.008), (0.006, 0.024)] {
-        let mut sim = simulator(&mesh, &fixed);
-        newton(&mut sim);
+        let mut sim = simulator(&mesh, &fixed, Method::Newton);
         let face = top_face_near(&mesh, fx, fy);
         sim.couple(mesh.vertices(), face, None).unwrap();
         let p0 = centroid(&mesh, face);
@@ -148,7 +139,7 @@ fn jacobian_matches_finite_differences_at_rest_and_after_a_push() {
 #[test]
 fn schur_identity_equals_direct_coupling() {
     let (mesh, fixed) = box_scene();
-    let mut sim = simulator(&mesh, &fixed);
+    let mut sim = simulator(&mesh, &fixed, Method::Newton);
     let x = mesh.vertices().to_vec();
     let h0 = sim.attachment_jacobian(&x).unwrap();
     let faces = mesh.surface_faces();
@@ -172,8 +163,7 @@ fn cg_with_reuse_matches_a_fresh_factorization() {
     let (mesh, fixed) = box_scene();
     let face = top_face_near(&mesh, 0.012, 0.014);
     let p0 = centroid(&mesh, face);
-    let mut sim = simulator(&mesh, &fixed);
-    newton(&mut sim);
+    let mut sim = simulator(&mesh, &fixed, Method::Newton);
     sim.couple(mesh.vertices(), face, None).unwrap();
     let mut x = mesh.vertices().to_vec();
     let mut reused = 0;
@@ -183,7 +173,7 @@ fn cg_with_reuse_matches_a_fresh_factorization() {
         let with_reuse = sim.jacobian(&x, &p).unwrap();
         let report = *sim.last_jacobian_report().unwrap();
         reused += usize::from(!report.factorized);
-        let mut fresh_sim = simulator(&mesh, &fixed);
+        let mut fresh_sim = simulator(&mesh, &fixed, Method::Newton);
         fresh_sim.couple(mesh.vertices(), face, None).unwrap();
         let fresh = fresh_sim.jacobian(&x, &p).unwrap();
         assert!(fresh_sim.last_jacobian_report().unwrap().factorized);
@@ -201,11 +191,10 @@ fn newton_and_xpbd_reach_the_same_state() {
     let (mesh, fixed) = box_scene();
     let face = top_face_near(&mesh, 0.012, 0.014);
     let p = centroid(&mesh, face) + Vector3::new(0.0007, 0.0004, -0.002);
-    let mut xpbd = simulator(&mesh, &fixed);
+    let mut xpbd = simulator(&mesh, &fixed, Method::Xpbd);
     xpbd.couple(mesh.vertices(), face, None).unwrap();
     let a = xpbd.solve(mesh.vertices(), &p).unwrap();
-    let mut newton_sim = simulator(&mesh, &fixed);
-    newton(&mut newton_sim);
+    let mut newton_sim = simulator(&mesh, &fixed, Method::Newton);
     newton_sim.couple(mesh.vertices(), face, None).unwrap();
     let b = newton_sim.solve(mesh.vertices(), &p).unwrap();
     let report = newton_sim.last_report().unwrap();
@@ -221,7 +210,7 @@ fn newton_and_xpbd_reach_the_same_state() {
 #[test]
 fn indefinite_hessian_raises_instead_of_returning_nan() {
     let (mesh, fixed) = box_scene();
-    let mut sim = simulator(&mesh, &fixed);
+    let mut sim = simulator(&mesh, &fixed, Method::Newton);
     let face = top_face_near(&mesh, 0.015, 0.015);
     sim.couple(mesh.vertices(), face, None).unwrap();
     // Squash everything to a third of its height: edges compressed threefold.

@@ -2,21 +2,28 @@
 //! and thread-count independence of the quasi-static solve.
 mod common;
 
-use common::{box_scene, centroid, simulator, top_face_near, SIZE};
+use common::{box_scene, centroid, simulator, top_face_near, METHODS, SIZE};
+use medic_core::dynamics::Method;
 use nalgebra::Vector3;
 
 #[test]
 fn rest_state_is_in_equilibrium_to_round_off() {
     let (mesh, fixed) = box_scene();
-    let sim = simulator(&mesh, &fixed);
+    let sim = simulator(&mesh, &fixed, Method::Xpbd);
     let residual = sim.residual(mesh.vertices(), &Vector3::zeros()).unwrap();
     assert!(residual <= 1e-13, "rest residual {residual:e}");
 }
 
 #[test]
 fn two_millimetre_push_converges_and_is_a_minimum() {
+    for method in METHODS {
+        push_converges_to_a_minimum(method);
+    }
+}
+
+fn push_converges_to_a_minimum(method: Method) {
     let (mesh, fixed) = box_scene();
-    let mut sim = simulator(&mesh, &fixed);
+    let mut sim = simulator(&mesh, &fixed, method);
     let face = top_face_near(&mesh, 0.012, 0.014);
     sim.couple(mesh.vertices(), face, None).unwrap();
     let p = centroid(&mesh, face) + Vector3::new(0.0, 0.0, -0.002);
@@ -50,8 +57,14 @@ fn two_millimetre_push_converges_and_is_a_minimum() {
 
 #[test]
 fn one_step_and_ten_steps_agree() {
+    for method in METHODS {
+        path_independent(method);
+    }
+}
+
+fn path_independent(method: Method) {
     let (mesh, fixed) = box_scene();
-    let mut sim = simulator(&mesh, &fixed);
+    let mut sim = simulator(&mesh, &fixed, method);
     let face = top_face_near(&mesh, 0.012, 0.014);
     sim.couple(mesh.vertices(), face, None).unwrap();
     let p0 = centroid(&mesh, face);
@@ -67,11 +80,17 @@ fn one_step_and_ten_steps_agree() {
         .zip(&direct)
         .map(|(a, b)| (a - b).norm())
         .fold(0.0, f64::max);
-    assert!(gap <= 1e-7, "1 step vs 10 steps differ by {gap:e} m");
+    assert!(gap <= 1e-7, "{method:?}: 1 step vs 10 steps differ by {gap:e} m");
 }
 
 #[test]
 fn mirrored_push_gives_mirrored_state() {
+    for method in METHODS {
+        mirror_symmetric(method);
+    }
+}
+
+fn mirror_symmetric(method: Method) {
     let (mesh, fixed) = box_scene();
     let mirror = |v: &Vector3<f64>| Vector3::new(SIZE[0] - v.x, v.y, v.z);
     // Vertex map of the mirror x -> SIZE.x - x (the mesh is symmetric: 6 cells across).
@@ -92,7 +111,7 @@ fn mirrored_push_gives_mirrored_state() {
     let push = Vector3::new(0.0007, 0.0004, -0.0015);
     let mirrored_push = Vector3::new(-push.x, push.y, push.z);
 
-    let mut sim = simulator(&mesh, &fixed);
+    let mut sim = simulator(&mesh, &fixed, method);
     sim.couple(mesh.vertices(), face, None).unwrap();
     let x = sim.solve(mesh.vertices(), &(c + push)).unwrap();
     sim.couple(mesh.vertices(), mirrored_face, None).unwrap();
@@ -102,11 +121,17 @@ fn mirrored_push_gives_mirrored_state() {
     let gap = (0..x.len())
         .map(|v| (mirror(&x[v]) - y[image[v]]).norm())
         .fold(0.0, f64::max);
-    assert!(gap <= 1e-8, "mirror asymmetry {gap:e} m");
+    assert!(gap <= 1e-8, "{method:?}: mirror asymmetry {gap:e} m");
 }
 
 #[test]
 fn result_does_not_depend_on_thread_count() {
+    for method in METHODS {
+        same_result_for_one_and_two_threads(method);
+    }
+}
+
+fn same_result_for_one_and_two_threads(method: Method) {
     let (mesh, fixed) = box_scene();
     let face = top_face_near(&mesh, 0.012, 0.014);
     let p = centroid(&mesh, face) + Vector3::new(0.0, 0.001, -0.002);
@@ -116,14 +141,16 @@ fn result_does_not_depend_on_thread_count() {
             .build()
             .unwrap();
         pool.install(|| {
-            let mut sim = simulator(&mesh, &fixed);
+            let mut sim = simulator(&mesh, &fixed, method);
             sim.couple(mesh.vertices(), face, None).unwrap();
             let x = sim.solve(mesh.vertices(), &p).unwrap();
-            (x, sim.last_report().unwrap().residual_history.clone())
+            let jacobian = sim.jacobian(&x, &p).unwrap();
+            (x, sim.last_report().unwrap().residual_history.clone(), jacobian)
         })
     };
-    let (x1, h1) = run(1);
-    let (x2, h2) = run(2);
-    assert_eq!(h1, h2);
-    assert_eq!(x1, x2);
+    let (x1, h1, j1) = run(1);
+    let (x2, h2, j2) = run(2);
+    assert_eq!(h1, h2, "{method:?}");
+    assert_eq!(x1, x2, "{method:?}");
+    assert_eq!(j1, j2, "{method:?}");
 }

@@ -1,6 +1,6 @@
 //! Bindings of `medic_core::dynamics` and `medic_core::diff`: `Material`, `SolverParams`,
 //! `SolveReport`, `Simulator` (with its Jacobians), `JacobianReport`, `AttachmentJacobian`.
-use medic_core::diff::{AttachmentJacobian, LinearSolveReport};
+use medic_core::diff::{AttachmentJacobian, Curvature, LinearSolveReport};
 use medic_core::dynamics::{Material, Method, Simulator, SolveReport, SolverParams};
 use nalgebra::Matrix3;
 use numpy::{PyArray1, PyArrayMethods};
@@ -8,6 +8,7 @@ use pyo3::prelude::*;
 
 use crate::arrays::{self, Arg};
 use crate::error::{detached, to_py};
+use crate::exceptions::PARAMETER_ERROR;
 use crate::mesh::PyTetMesh;
 
 /// Moduli (Pa) of the distance and shape-matching terms (DESIGN.md §3).
@@ -60,17 +61,18 @@ pub struct PySolverParams {
 #[pymethods]
 impl PySolverParams {
     #[new]
-    #[pyo3(signature = (*, method = "xpbd", max_iterations = SolverParams::default().max_iterations, tolerance = SolverParams::default().tolerance, strict = false, relaxation = SolverParams::default().relaxation))]
+    #[pyo3(signature = (*, method = SolverParams::default().method.name(), max_iterations = None, tolerance = SolverParams::default().tolerance, strict = false, relaxation = SolverParams::default().relaxation))]
     fn new(
         method: &str,
-        max_iterations: usize,
+        max_iterations: Option<usize>,
         tolerance: f64,
         strict: bool,
         relaxation: f64,
     ) -> PyResult<Self> {
+        let method = Method::from_name(method).map_err(to_py)?;
         let inner = SolverParams {
-            method: Method::from_name(method).map_err(to_py)?,
-            max_iterations,
+            method,
+            max_iterations: max_iterations.unwrap_or_else(|| method.default_max_iterations()),
             tolerance,
             strict,
             relaxation,
@@ -193,6 +195,14 @@ impl PySolveReport {
     }
 }
 
+/// (data, indices, indptr, n) of a lower-triangle compressed-column matrix.
+type HessianArrays<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray1<i64>>,
+    usize,
+);
+
 /// What the last `Simulator.jacobian` did.
 #[pyclass(name = "JacobianReport", module = "medic", frozen)]
 pub struct PyJacobianReport {
@@ -211,6 +221,18 @@ impl PyJacobianReport {
     #[getter]
     fn factorized(&self) -> bool {
         self.inner.factorized
+    }
+
+    /// Seconds spent in the fresh numeric factorization (0 when none).
+    #[getter]
+    fn factorization_seconds(&self) -> f64 {
+        self.inner.factorization_seconds
+    }
+
+    /// Seconds of the linear solve (CG and any factorization).
+    #[getter]
+    fn seconds(&self) -> f64 {
+        self.inner.seconds
     }
 
     fn __repr__(&self) -> String {
@@ -418,6 +440,41 @@ impl PySimulator {
         self.inner
             .last_jacobian_report()
             .map(|r| PyJacobianReport { inner: *r })
+    }
+
+    /// The Hessian (N/m) at `x` with the conditions for `p` imposed, over the DOFs of the
+    /// non-fixed vertices (3 per vertex, in vertex order; coupled rows/columns identity), as the
+    /// lower triangle in compressed columns: `(data, indices, indptr, n)`. `curvature` is
+    /// "exact" or "projected" (per-element PSD projection, Newton's search direction).
+    #[pyo3(signature = (x, p, *, curvature = "exact"))]
+    fn hessian<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        p: &Bound<'py, PyAny>,
+        curvature: &str,
+    ) -> PyResult<HessianArrays<'py>> {
+        let curvature = match curvature {
+            "exact" => Curvature::Exact,
+            "projected" => Curvature::Projected,
+            other => {
+                return Err(PARAMETER_ERROR.err(format!(
+                    "curvature must be \"exact\" or \"projected\", got {other:?}"
+                )))
+            }
+        };
+        let x = arrays::points(x, "x", Arg::Parameter)?;
+        let p = arrays::point(p, "p", Arg::Parameter)?;
+        let sim = &self.inner;
+        let (pattern, matrix) = detached(py, || sim.hessian(&x, &p, curvature))?;
+        let symbolic = pattern.symbolic();
+        let as_i64 = |v: &[usize]| v.iter().map(|&i| i as i64).collect::<Vec<_>>();
+        Ok((
+            PyArray1::from_vec(py, matrix.values),
+            PyArray1::from_vec(py, as_i64(symbolic.row_idx())),
+            PyArray1::from_vec(py, as_i64(symbolic.col_ptr())),
+            pattern.n_dofs(),
+        ))
     }
 
     /// Factors H0 at state `x` (default rest) for `AttachmentJacobian.candidate`.

@@ -73,18 +73,30 @@ impl HessianMatrix {
         SparseColMatRef::new(pattern.symbolic().as_ref(), &self.values)
     }
 
-    /// y = H̃ x from the lower triangle.
+    /// Y = H̃ X for the k columns of `x` (n × k, column-major), rows in parallel.
     pub fn multiply(&self, pattern: &HessianPattern, x: &[f64], y: &mut [f64]) {
-        y.fill(0.0);
-        let col_ptr = pattern.symbolic().col_ptr();
-        let row_idx = pattern.symbolic().row_idx();
-        for col in 0..pattern.n_dofs() {
-            for k in col_ptr[col]..col_ptr[col + 1] {
-                let (row, v) = (row_idx[k], self.values[k]);
-                y[row] += v * x[col];
-                if row != col {
-                    y[col] += v * x[row];
-                }
+        let n = pattern.n_dofs();
+        let k = x.len() / n;
+        let row_ptr = &pattern.full_row_ptr;
+        let products: Vec<f64> = (0..n)
+            .into_par_iter()
+            .flat_map_iter(|row| {
+                let entries = row_ptr[row]..row_ptr[row + 1];
+                (0..k).map(move |column| {
+                    let x = &x[column * n..(column + 1) * n];
+                    entries
+                        .clone()
+                        .map(|e| {
+                            self.values[pattern.full_slot[e] as usize]
+                                * x[pattern.full_col[e] as usize]
+                        })
+                        .sum::<f64>()
+                })
+            })
+            .collect();
+        for (row, values) in products.chunks_exact(k).enumerate() {
+            for (column, value) in values.iter().enumerate() {
+                y[column * n + row] = *value;
             }
         }
     }

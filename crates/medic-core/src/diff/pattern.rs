@@ -23,6 +23,11 @@ pub struct HessianPattern {
     pub(super) edge_slots: Vec<[u32; 27]>,
     /// Per edge: whether the stored off-diagonal block is (b, a), i.e. transposed.
     pub(super) edge_transposed: Vec<bool>,
+    /// Both triangles by rows, for parallel products: row starts, column of each entry, and
+    /// the index of its value in the lower-triangle storage.
+    pub(super) full_row_ptr: Vec<usize>,
+    pub(super) full_col: Vec<u32>,
+    pub(super) full_slot: Vec<u32>,
 }
 
 impl HessianPattern {
@@ -70,6 +75,7 @@ impl HessianPattern {
             row_idx.extend(rows);
             col_ptr.push(row_idx.len());
         }
+        let (full_row_ptr, full_col, full_slot) = both_triangles_by_rows(n, &col_ptr, &row_idx);
         let symbolic = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
         let llt = SymbolicLlt::try_new(symbolic.as_ref(), Side::Lower)
             .map_err(|e| SolverError::InvalidInput(format!("symbolic factorization: {e:?}")))?;
@@ -80,6 +86,9 @@ impl HessianPattern {
             tet_slots: Vec::with_capacity(mesh.tets().len()),
             edge_slots: Vec::with_capacity(mesh.edges().len()),
             edge_transposed: Vec::with_capacity(mesh.edges().len()),
+            full_row_ptr,
+            full_col,
+            full_slot,
         };
         for tet in mesh.tets() {
             let mut slots = [NO_SLOT; 144];
@@ -152,4 +161,35 @@ impl HessianPattern {
         let rows = &self.symbolic.row_idx()[start..self.symbolic.col_ptr()[col + 1]];
         start + rows.binary_search(&row).expect("entry in pattern")
     }
+}
+
+/// Row-wise layout of the full symmetric matrix from its lower triangle in compressed columns:
+/// entry (r, c) with r ≥ c at slot k appears in row r (column c) and, off the diagonal, in
+/// row c (column r). Rows come out sorted by column.
+fn both_triangles_by_rows(
+    n: usize,
+    col_ptr: &[usize],
+    row_idx: &[usize],
+) -> (Vec<usize>, Vec<u32>, Vec<u32>) {
+    let mut rows: Vec<Vec<(u32, u32)>> = vec![Vec::new(); n];
+    for col in 0..n {
+        for (k, &row) in row_idx.iter().enumerate().take(col_ptr[col + 1]).skip(col_ptr[col]) {
+            rows[row].push((col as u32, k as u32));
+            if row != col {
+                rows[col].push((row as u32, k as u32));
+            }
+        }
+    }
+    let mut row_ptr = Vec::with_capacity(n + 1);
+    let (mut cols, mut slots) = (Vec::new(), Vec::new());
+    row_ptr.push(0);
+    for mut row in rows {
+        row.sort_unstable();
+        for (c, k) in row {
+            cols.push(c);
+            slots.push(k);
+        }
+        row_ptr.push(cols.len());
+    }
+    (row_ptr, cols, slots)
 }

@@ -1,6 +1,8 @@
 //! Solving with an assembled Hessian while reusing the last factorization (DESIGN.md §3
 //! "Cost"): preconditioned CG with the stale factor first, a fresh factorization when CG fails
 //! or, for the next solve, when it needed more than a set number of iterations.
+use std::time::Instant;
+
 use super::{pcg, Factorization, HessianMatrix, HessianPattern};
 use crate::dynamics::SolverError;
 
@@ -17,7 +19,7 @@ impl Default for ReusePolicy {
     fn default() -> Self {
         Self {
             max_iterations: 40,
-            refactor_after: 12,
+            refactor_after: 8,
         }
     }
 }
@@ -25,10 +27,14 @@ impl Default for ReusePolicy {
 /// What one reusing solve did.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct LinearSolveReport {
-    /// CG iterations (summed over right-hand sides).
+    /// CG iterations (right-hand sides run in lockstep).
     pub cg_iterations: usize,
     /// Whether a fresh numeric factorization was made.
     pub factorized: bool,
+    /// Wall time (s) of the fresh numeric factorization (0 when none).
+    pub factorization_seconds: f64,
+    /// Wall time (s) of the whole solve, CG and factorization included.
+    pub seconds: f64,
 }
 
 /// Holds the last factorization between solves.
@@ -48,7 +54,8 @@ impl ReusingSolver {
 
     /// Overwrites the k columns of `rhs` (n × k, column-major) with the solutions of
     /// `matrix` · X = rhs, each to relative residual `tolerance` when CG is used (a fresh
-    /// factorization solves to round-off).
+    /// factorization solves to round-off). `guess` (same layout) starts CG near the answer,
+    /// e.g. the previous control step's solution.
     ///
     /// # Errors
     /// [`SolverError::NotPositiveDefinite`] when the fresh Cholesky fails.
@@ -57,42 +64,39 @@ impl ReusingSolver {
         pattern: &HessianPattern,
         matrix: &HessianMatrix,
         rhs: &mut [f64],
+        guess: Option<&[f64]>,
         tolerance: f64,
     ) -> Result<LinearSolveReport, SolverError> {
+        let start = Instant::now();
         let n = pattern.n_dofs();
         let mut report = LinearSolveReport::default();
         if let (Some(factor), false) = (&self.factor, self.refactor_next) {
-            let mut solution = vec![0.0; rhs.len()];
-            let mut all_converged = true;
-            let mut most = 0;
-            for (b, x) in rhs.chunks_exact(n).zip(solution.chunks_exact_mut(n)) {
-                let outcome = pcg(
-                    pattern,
-                    matrix,
-                    factor,
-                    b,
-                    x,
-                    tolerance,
-                    self.policy.max_iterations,
-                );
-                report.cg_iterations += outcome.iterations;
-                most = most.max(outcome.iterations);
-                if !outcome.converged || outcome.indefinite {
-                    all_converged = false;
-                    break;
-                }
-            }
-            if all_converged {
+            let mut solution = guess.map_or_else(|| vec![0.0; rhs.len()], <[f64]>::to_vec);
+            let outcome = pcg(
+                pattern,
+                matrix,
+                factor,
+                rhs,
+                &mut solution,
+                tolerance,
+                self.policy.max_iterations,
+            );
+            report.cg_iterations = outcome.iterations;
+            if outcome.converged && !outcome.indefinite {
                 rhs.copy_from_slice(&solution);
-                self.refactor_next = most > self.policy.refactor_after;
+                self.refactor_next = outcome.iterations > self.policy.refactor_after;
+                report.seconds = start.elapsed().as_secs_f64();
                 return Ok(report);
             }
         }
+        let factor_start = Instant::now();
         let factor = Factorization::new(pattern, matrix)?;
+        report.factorization_seconds = factor_start.elapsed().as_secs_f64();
         factor.solve_in_place(rhs, n);
         self.factor = Some(factor);
         self.refactor_next = false;
         report.factorized = true;
+        report.seconds = start.elapsed().as_secs_f64();
         Ok(report)
     }
 }

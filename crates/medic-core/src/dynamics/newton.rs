@@ -62,7 +62,7 @@ pub(super) fn solve(
             let hessian =
                 HessianMatrix::assemble(pattern, energy, x, rotations, is_coupled, curvature);
             let mut step = descent.clone();
-            match linear.solve(pattern, &hessian, &mut step, FORCING) {
+            match linear.solve(pattern, &hessian, &mut step, None, FORCING) {
                 Ok(linear_report) => {
                     report.linear_iterations += linear_report.cg_iterations;
                     report.factorizations += usize::from(linear_report.factorized);

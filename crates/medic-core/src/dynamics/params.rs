@@ -19,6 +19,15 @@ impl Method {
         }
     }
 
+    /// The iteration cap used when none is given: XPBD sweeps are cheap and converge linearly,
+    /// Newton iterations are expensive and converge in a handful.
+    pub fn default_max_iterations(self) -> usize {
+        match self {
+            Method::Xpbd => 20_000,
+            Method::Newton => 50,
+        }
+    }
+
     /// Parses a method name.
     ///
     /// # Errors
@@ -53,10 +62,12 @@ pub struct SolverParams {
 }
 
 impl Default for SolverParams {
+    /// Newton is the default: on a 0.8 mm warm step of the default model it reaches residual
+    /// 1e-8 several times faster than XPBD (`benchmarks/jacobian.py`).
     fn default() -> Self {
         Self {
-            method: Method::Xpbd,
-            max_iterations: 20_000,
+            method: Method::Newton,
+            max_iterations: Method::Newton.default_max_iterations(),
             tolerance: 1e-10,
             strict: false,
             relaxation: 1.85,

@@ -1,36 +1,71 @@
 //! The rotation of the polar decomposition A = R S (R ∈ SO(3), S symmetric), used by shape
 //! matching (DESIGN.md §3: R_t = polar(A_t)).
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, Vector3};
 
-/// Below this |det| (relative to ‖A‖³) Newton's iteration is not used and the SVD decides.
+/// Below this det(A / ‖A‖_F) the SVD decides (inverted or flat tets).
 const NEAR_SINGULAR: f64 = 1e-10;
-const MAX_NEWTON_STEPS: usize = 40;
+const MAX_MANIFOLD_STEPS: usize = 8;
+const MAX_HIGHAM_STEPS: usize = 40;
 
 /// The rotation closest to `a` in the Frobenius norm (the polar factor when det A > 0).
 ///
-/// `guess` is a rotation near the answer (the previous one for a warm start, or identity):
-/// Newton's iteration X ← ½(X + X⁻ᵀ) runs on Gᵀ A, which is close to symmetric positive
-/// definite when G is close, and converges quadratically to round-off. Inverted or nearly
-/// singular A falls back to the SVD with the sign of the smallest singular direction flipped.
+/// `guess` is a rotation near the answer (the previous one for a warm start, or identity).
+/// From it, Newton's method on SO(3) solves the optimality condition "Rᵀ A symmetric":
+/// with M = Rᵀ A, S = sym(M), G = tr(S) I − S, the step ω = G⁻¹ axial(M − Mᵀ) is applied as
+/// R ← R · cay(ω) (the derivative formula of DESIGN.md §3 in reverse), converging quadratically
+/// in one or two steps from a warm start. A guess too far off (G not positive definite) falls
+/// back to Higham's iteration X ← ½(X + X⁻ᵀ) on A, and inverted or nearly singular A to the SVD
+/// with the sign of the smallest singular direction flipped.
 pub fn polar_rotation(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
-    // ‖R S‖_F = ‖S‖_F: dividing by ‖A‖_F / √3 gives det ≈ 1 when S is close to isotropic.
-    let scale = a.norm() / 3f64.sqrt();
+    let scale = a.norm();
     if scale == 0.0 {
         return *guess;
     }
-    let mut x = guess.transpose() * a / scale;
-    if x.determinant() <= NEAR_SINGULAR {
-        return svd_rotation(a);
+    let a = a / scale;
+    if a.determinant() <= NEAR_SINGULAR {
+        return svd_rotation(&a);
     }
-    for _ in 0..MAX_NEWTON_STEPS {
+    manifold_newton(&a, guess).unwrap_or_else(|| higham(&a))
+}
+
+/// Newton on SO(3) from `guess`; `None` when G loses definiteness or it does not settle.
+fn manifold_newton(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Option<Matrix3<f64>> {
+    let mut r = *guess;
+    for _ in 0..MAX_MANIFOLD_STEPS {
+        let m = r.transpose() * a;
+        let u = Vector3::new(m[(2, 1)] - m[(1, 2)], m[(0, 2)] - m[(2, 0)], m[(1, 0)] - m[(0, 1)]);
+        if u.norm() <= 1e-15 {
+            // Undo the slow drift from orthogonality that products of rotations accumulate.
+            let inverse = r.try_inverse()?;
+            return Some((r + inverse.transpose()) * 0.5);
+        }
+        let s = (m + m.transpose()) * 0.5;
+        let g = Matrix3::identity() * s.trace() - s;
+        let omega = g.cholesky()?.solve(&u);
+        r *= cayley(&omega);
+    }
+    None
+}
+
+/// The Cayley map (I − [ω/2]×)⁻¹ (I + [ω/2]×): a rotation equal to exp([ω]×) to second order.
+fn cayley(omega: &Vector3<f64>) -> Matrix3<f64> {
+    let h = omega * 0.5;
+    let k = h.cross_matrix();
+    let hh = h.norm_squared();
+    // (I − K)⁻¹ (I + K) = I + 2 (K + K²) / (1 + |h|²) for K = [h]×.
+    Matrix3::identity() + (k + k * k) * (2.0 / (1.0 + hh))
+}
+
+/// Higham's scaled Newton iteration for the orthogonal polar factor of `a` (det a > 0).
+fn higham(a: &Matrix3<f64>) -> Matrix3<f64> {
+    let mut x = *a;
+    for step in 0..MAX_HIGHAM_STEPS {
         let Some(inverse) = x.try_inverse() else {
             return svd_rotation(a);
         };
-        // Determinant scaling speeds up the first steps from a poor guess; near convergence
-        // (det ≈ 1) plain Newton keeps its quadratic rate.
-        let det = x.determinant();
-        let gamma = if (det - 1.0).abs() > 1e-2 {
-            1.0 / det.abs().cbrt()
+        // Frobenius-norm scaling in the first steps; unscaled later for the quadratic rate.
+        let gamma = if step < 3 {
+            (inverse.norm() / x.norm()).sqrt()
         } else {
             1.0
         };
@@ -41,7 +76,7 @@ pub fn polar_rotation(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
             break;
         }
     }
-    guess * x
+    x
 }
 
 fn svd_rotation(a: &Matrix3<f64>) -> Matrix3<f64> {
@@ -59,7 +94,7 @@ fn svd_rotation(a: &Matrix3<f64>) -> Matrix3<f64> {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
-    use nalgebra::{Rotation3, Unit, Vector3};
+    use nalgebra::{Rotation3, Unit};
 
     fn assert_rotation(r: &Matrix3<f64>) {
         assert_relative_eq!(r.transpose() * r, Matrix3::identity(), epsilon = 1e-14);
@@ -85,6 +120,15 @@ mod tests {
         let s = r.transpose() * a;
         assert_relative_eq!(s, s.transpose(), epsilon = 1e-13);
         assert!(s.symmetric_eigenvalues().iter().all(|&l| l > 0.0));
+    }
+
+    #[test]
+    fn far_guess_falls_back_and_still_converges() {
+        let r = Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::new(0.0, 1.0, 1.0)), 3.0);
+        let a = r.matrix() * Matrix3::from_diagonal(&Vector3::new(2.0, 1.0, 0.5));
+        let found = polar_rotation(&a, &Matrix3::identity());
+        assert_rotation(&found);
+        assert_relative_eq!(found, *r.matrix(), epsilon = 1e-13);
     }
 
     #[test]

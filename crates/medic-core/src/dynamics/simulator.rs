@@ -17,7 +17,16 @@ use crate::diff::{
 use crate::mesh::TetMesh;
 
 /// Relative residual to which CG solves the Jacobian system when it reuses a factorization.
-pub const JACOBIAN_TOLERANCE: f64 = 1e-10;
+pub const JACOBIAN_TOLERANCE: f64 = 1e-8;
+
+/// The last J_d with the state and end-effector position it was taken at: the next J_d's CG
+/// starts from it, and a solve from that state starts from the first-order prediction.
+#[derive(Debug, Clone)]
+struct JacobianMemo {
+    x: Vec<Vector3<f64>>,
+    p: Vector3<f64>,
+    columns: Vec<f64>,
+}
 
 /// Quasi-static simulator of one tissue mesh.
 #[derive(Debug, Clone)]
@@ -33,6 +42,7 @@ pub struct Simulator {
     linear: ReusingSolver,
     last_report: Option<SolveReport>,
     last_jacobian_report: Option<LinearSolveReport>,
+    last_jacobian: Option<JacobianMemo>,
 }
 
 impl Simulator {
@@ -66,6 +76,7 @@ impl Simulator {
             linear: ReusingSolver::default(),
             last_report: None,
             last_jacobian_report: None,
+            last_jacobian: None,
         })
     }
 
@@ -128,9 +139,11 @@ impl Simulator {
     }
 
     /// f(x_prev, p): imposes the boundary conditions for end-effector position `p` (m) on
-    /// `x_prev`, then minimises the energy over the free vertices from there. At the iteration
-    /// cap the last iterate is returned with `last_report().converged == false`, unless
-    /// `strict`.
+    /// `x_prev`, then minimises the energy over the free vertices from there. When the last
+    /// [`Simulator::jacobian`] was taken at `x_prev` (the control loop's order), the start is
+    /// the first-order prediction x_prev + J_d (p − p_prev) if its energy is lower. At the
+    /// iteration cap the last iterate is returned with `last_report().converged == false`,
+    /// unless `strict`.
     ///
     /// # Errors
     /// [`SolverError::InvalidInput`] for a malformed state or position;
@@ -141,6 +154,13 @@ impl Simulator {
         p: &Vector3<f64>,
     ) -> Result<Vec<Vector3<f64>>, SolverError> {
         let mut x = self.constrained(x_prev, p)?;
+        if let Some(predicted) = self.predicted_start(x_prev, p) {
+            let rotations = self.rotations_at(&predicted);
+            let plain = self.rotations_at(&x);
+            if self.energy.value(&predicted, &rotations) < self.energy.value(&x, &plain) {
+                x = predicted;
+            }
+        }
         let report = match self.params.method {
             Method::Xpbd => xpbd::solve(
                 &self.energy,
@@ -213,16 +233,47 @@ impl Simulator {
             Curvature::Exact,
         );
         let mut columns = jacobian_rhs(&matrix);
-        let report = self
-            .linear
-            .solve(&self.pattern, &matrix, &mut columns, JACOBIAN_TOLERANCE)?;
+        let guess = self.last_jacobian.as_ref().map(|memo| memo.columns.as_slice());
+        let report =
+            self.linear
+                .solve(&self.pattern, &matrix, &mut columns, guess, JACOBIAN_TOLERANCE)?;
         self.last_jacobian_report = Some(report);
         let mut jacobian = per_vertex(&self.pattern, x.len(), &columns);
+        self.last_jacobian = Some(JacobianMemo {
+            x: x.clone(),
+            p: *p,
+            columns,
+        });
         // Exactly I by definition (CG leaves them at I only to its tolerance).
         for &v in self.boundary.coupled() {
             jacobian[v] = Matrix3::identity();
         }
         Ok(jacobian)
+    }
+
+    /// The Hessian at `x` with the conditions for `p` imposed (`curvature` exact or projected),
+    /// in the pattern's lower-triangle compressed columns, coupled rows/columns identity: the
+    /// matrix [`Simulator::jacobian`] and Newton solve with.
+    ///
+    /// # Errors
+    /// [`SolverError::InvalidInput`] for a malformed state or position.
+    pub fn hessian(
+        &self,
+        x: &[Vector3<f64>],
+        p: &Vector3<f64>,
+        curvature: Curvature,
+    ) -> Result<(&HessianPattern, HessianMatrix), SolverError> {
+        let x = self.constrained(x, p)?;
+        let rotations = self.rotations_at(&x);
+        let matrix = HessianMatrix::assemble(
+            &self.pattern,
+            &self.energy,
+            &x,
+            &rotations,
+            &self.boundary.coupled_mask(),
+            curvature,
+        );
+        Ok((&self.pattern, matrix))
     }
 
     /// What the last [`Simulator::jacobian`] did (CG iterations, fresh factorization).
@@ -349,5 +400,21 @@ impl Simulator {
     fn coupling_changed(&mut self) {
         self.colouring = Colouring::new(&self.mesh, self.energy.adjacency(), self.boundary.free());
         self.linear.invalidate();
+        self.last_jacobian = None;
+    }
+
+    /// x_prev + J_d (p − p_prev) on the free vertices, boundary conditions for `p` imposed, when
+    /// the last J_d was taken at exactly `x_prev`.
+    fn predicted_start(&self, x_prev: &[Vector3<f64>], p: &Vector3<f64>) -> Option<Vec<Vector3<f64>>> {
+        let memo = self.last_jacobian.as_ref().filter(|memo| memo.x == x_prev)?;
+        let jacobian = per_vertex(&self.pattern, x_prev.len(), &memo.columns);
+        let shift = p - memo.p;
+        let mut x: Vec<Vector3<f64>> = x_prev
+            .iter()
+            .zip(&jacobian)
+            .map(|(x, j)| x + j * shift)
+            .collect();
+        self.boundary.apply(&mut x, self.mesh.vertices(), p);
+        Some(x)
     }
 }

@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 use std::sync::Arc;
 
-use medic_core::dynamics::{Material, Simulator, SolverParams};
+use medic_core::dynamics::{Material, Method, Simulator, SolverParams};
 use medic_core::mesh::{box_mesh, TetMesh};
 use nalgebra::Vector3;
 
@@ -17,12 +17,19 @@ pub fn box_scene() -> (Arc<TetMesh>, Vec<usize>) {
     (Arc::new(mesh), fixed)
 }
 
-pub fn simulator(mesh: &Arc<TetMesh>, fixed: &[usize]) -> Simulator {
+/// Both forward solvers, for tests that must hold for each.
+pub const METHODS: [Method; 2] = [Method::Xpbd, Method::Newton];
+
+pub fn simulator(mesh: &Arc<TetMesh>, fixed: &[usize], method: Method) -> Simulator {
     let material = Material {
         distance_modulus: 4e3,
         shape_modulus: 6e3,
     };
-    Simulator::new(mesh.clone(), fixed, material, SolverParams::default()).unwrap()
+    let params = SolverParams {
+        method,
+        ..SolverParams::default()
+    };
+    Simulator::new(mesh.clone(), fixed, material, params).unwrap()
 }
 
 pub fn centroid(mesh: &TetMesh, face: usize) -> Vector3<f64> {

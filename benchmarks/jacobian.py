@@ -1,0 +1,160 @@
+"""Factorization, J_d and the converged control step on the groove phantom (issue 3's
+benchmark): our sparse Cholesky next to CHOLMOD's on the same matrix, J_d and the forward
+solve amortized over a 40-step push with factorization reuse, and the finite-difference
+Jacobian (6 Newton solves, each with a fresh factorization) as the peer of J_d.
+
+    python benchmarks/jacobian.py [--json FILE]
+
+Needs scikit-sparse (CHOLMOD) for the peer column: `pip install scikit-sparse scipy` with
+Debian's libsuitesparse-dev and libopenblas-dev installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import scipy.sparse as sp
+from sksparse.cholmod import analyze
+
+import medic
+from medic.mesh import groove_phantom, nearest_surface_face
+
+STEPS = 40
+STEP = 0.8e-3
+RADIUS = 2.5e-3
+"""The end effector drags the contact face around a 2.5 mm circle in 0.8 mm chords (m)."""
+
+
+def drag_scene(cell: float) -> tuple[medic.Simulator, medic.TetMesh, int]:
+    phantom = groove_phantom(45.0, cell=cell)
+    mesh = phantom.mesh
+    sim = medic.Simulator(mesh, phantom.fixed)
+    half_width = 0.015 * np.tan(np.radians(22.5))
+    face = nearest_surface_face(mesh, [0.04 - half_width - 0.003, 0.025, 0.03])
+    sim.couple(face)
+    return sim, mesh, face
+
+
+def path(p0: np.ndarray) -> list[np.ndarray]:
+    delta = 2 * np.arcsin(STEP / (2 * RADIUS))
+    return [
+        p0 + RADIUS * np.array([np.cos(k * delta) - 1, np.sin(k * delta), 0.0])
+        for k in range(STEPS + 1)
+    ]
+
+
+def full_symmetric(data, indices, indptr, n) -> sp.csc_matrix:
+    lower = sp.csc_matrix((data, indices, indptr), shape=(n, n))
+    return (lower + lower.T - sp.diags(lower.diagonal())).tocsc()
+
+
+def median_seconds(run, repeats: int = 5) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def measure(cell: float) -> dict:
+    sim, mesh, face = drag_scene(cell)
+    points = path(sim.p0)
+    x = mesh.vertices
+    solve_s, jacobian_s, factorizations, cg = [], [], 0, 0
+    for p in points[1:]:
+        start = time.perf_counter()
+        x = sim.solve(x, p)
+        solve_s.append(time.perf_counter() - start)
+        assert sim.last_report.converged
+        factorizations += sim.last_report.factorizations
+        start = time.perf_counter()
+        sim.jacobian(x, p)
+        jacobian_s.append(time.perf_counter() - start)
+        factorizations += int(sim.last_jacobian_report.factorized)
+        cg += sim.last_jacobian_report.cg_iterations
+    p = points[-1]
+
+    # A fresh numeric factorization (symbolic analysis reused) of the exact Hessian at x.
+    ours = []
+    for _ in range(5):
+        fresh = medic.Simulator(mesh, fixed_of(sim, mesh))
+        fresh.couple(face)
+        fresh.jacobian(x, p)
+        ours.append(fresh.last_jacobian_report.factorization_seconds)
+    data, indices, indptr, n = sim.hessian(x, p)
+    matrix = full_symmetric(data, indices, indptr, n)
+    factor = analyze(matrix)
+    cholmod = median_seconds(lambda: factor.cholesky_inplace(matrix))
+
+    # Finite-difference J_d: 6 Newton solves from x at p ± h e_k, each with a fresh factorization
+    # (re-coupling the same face drops the stored one).
+    h = 1e-6
+
+    def finite_differences():
+        for axis in range(3):
+            for sign in (1.0, -1.0):
+                sim.couple(face)
+                sim.solve(x, p + sign * h * np.eye(3)[axis])
+
+    fd = median_seconds(finite_differences, repeats=3)
+    sim.couple(face)
+    sim.jacobian(x, p)  # factors: the direct J_d the FD Jacobian is compared with
+    direct = sim.last_jacobian_report.seconds
+    return {
+        "cell_mm": cell * 1e3,
+        "vertices": mesh.n_vertices,
+        "dofs": n,
+        "factorization_ms": float(np.median(ours)) * 1e3,
+        "cholmod_ms": cholmod * 1e3,
+        "factorization_ratio": float(np.median(ours)) / cholmod,
+        "step_mean_ms": float(np.mean(solve_s)) * 1e3,
+        "step_max_ms": float(np.max(solve_s)) * 1e3,
+        "jacobian_mean_ms": float(np.mean(jacobian_s)) * 1e3,
+        "jacobian_max_ms": float(np.max(jacobian_s)) * 1e3,
+        "factorizations_in_40_steps": factorizations,
+        "jacobian_cg_iterations": cg,
+        "fd_jacobian_ms": fd * 1e3,
+        "fd_over_amortized_jacobian": fd / float(np.mean(jacobian_s)),
+        "direct_jacobian_ms": direct * 1e3,
+    }
+
+
+def fixed_of(sim: medic.Simulator, mesh: medic.TetMesh) -> np.ndarray:
+    """The attachment of ``sim``: the vertices that are neither free nor coupled."""
+    prescribed = np.ones(mesh.n_vertices, dtype=bool)
+    prescribed[sim.free_vertices] = False
+    prescribed[sim.coupled_vertices] = False
+    return np.flatnonzero(prescribed)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", help="also write the rows to this file")
+    args = parser.parse_args()
+    rows = [measure(0.005), measure(0.004)]
+    print("Groove phantom 45°, contact on the flat top dragged around a 2.5 mm circle, 40 × 0.8 mm")
+    print(
+        f"{'cell':>5} {'DOFs':>5} | {'factor ms':>9} {'CHOLMOD':>8} {'ratio':>6} | "
+        f"{'step ms mean/max':>16} | {'J_d ms mean/max':>15} {'FD J ms':>8} {'FD/J':>6} | "
+        f"{'factorizations':>14}"
+    )
+    for r in rows:
+        print(
+            f"{r['cell_mm']:>5.1f} {r['dofs']:>5} | {r['factorization_ms']:>9.1f} "
+            f"{r['cholmod_ms']:>8.1f} {r['factorization_ratio']:>6.2f} | "
+            f"{r['step_mean_ms']:>7.1f} / {r['step_max_ms']:>6.1f} | "
+            f"{r['jacobian_mean_ms']:>6.1f} / {r['jacobian_max_ms']:>6.1f} "
+            f"{r['fd_jacobian_ms']:>8.1f} {r['fd_over_amortized_jacobian']:>6.1f} | "
+            f"{r['factorizations_in_40_steps']:>14}"
+        )
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(rows, handle, indent=2)
+
+
+if __name__ == "__main__":
+    main()
