@@ -112,23 +112,26 @@ impl HessianMatrix {
         }
         let col_ptr = pattern.symbolic().col_ptr();
         let row_idx = pattern.symbolic().row_idx();
+        let Self {
+            values,
+            coupling_rhs,
+        } = self;
         for col in 0..pattern.n_dofs() {
-            for k in col_ptr[col]..col_ptr[col + 1] {
-                let row = row_idx[k];
-                let v = self.values[k];
+            let entries = col_ptr[col]..col_ptr[col + 1];
+            for (&row, value) in row_idx[entries.clone()].iter().zip(&mut values[entries]) {
                 match (dof_coupled[row], dof_coupled[col]) {
                     (false, false) => continue,
-                    (false, true) => self.coupling_rhs[row][col % 3] -= v,
-                    (true, false) => self.coupling_rhs[col][row % 3] -= v,
+                    (false, true) => coupling_rhs[row][col % 3] -= *value,
+                    (true, false) => coupling_rhs[col][row % 3] -= *value,
                     (true, true) => {}
                 }
-                self.values[k] = if row == col { 1.0 } else { 0.0 };
+                *value = if row == col { 1.0 } else { 0.0 };
             }
         }
         for (dof, &coupled) in dof_coupled.iter().enumerate() {
             if coupled {
-                self.coupling_rhs[dof] = [0.0; 3];
-                self.coupling_rhs[dof][dof % 3] = 1.0;
+                coupling_rhs[dof] = [0.0; 3];
+                coupling_rhs[dof][dof % 3] = 1.0;
             }
         }
     }
