@@ -100,6 +100,10 @@ fn exact_hessian_matches_differences_of_the_gradient() {
             }
         }
     }
+    println!(
+        "exact Hessian vs differences of the gradient: {:e}",
+        error / scale
+    );
     assert!(
         error / scale <= 1e-6,
         "relative Hessian error {:e}",
@@ -122,6 +126,7 @@ fn jacobian_matches_finite_differences_at_rest_and_after_a_push() {
             let analytic = sim.jacobian(&x, &p).unwrap();
             let numeric = finite_difference_jacobian(&mut sim, &x, &p, h);
             let error = relative_frobenius(&analytic, &numeric);
+            println!("J_d vs finite differences, face {face}: {error:e}");
             assert!(
                 error <= 1e-4,
                 "face {face}: relative Frobenius error {error:e}"
@@ -152,6 +157,7 @@ fn schur_identity_equals_direct_coupling() {
         let p0 = sim.boundary().contact_origin().unwrap();
         let direct = sim.jacobian(&x, &p0).unwrap();
         let error = relative_frobenius(&schur, &direct);
+        println!("Schur identity vs direct coupling, face {face}: {error:e}");
         assert!(error <= 1e-8, "face {face}: {error:e}");
         checked += 1;
     }
@@ -178,6 +184,7 @@ fn cg_with_reuse_matches_a_fresh_factorization() {
         let fresh = fresh_sim.jacobian(&x, &p).unwrap();
         assert!(fresh_sim.last_jacobian_report().unwrap().factorized);
         let error = relative_frobenius(&with_reuse, &fresh);
+        println!("CG with reuse vs fresh factorization, step {step}: {error:e} ({report:?})");
         assert!(error <= 1e-8, "step {step}: {error:e} ({report:?})");
     }
     assert!(
@@ -204,6 +211,7 @@ fn newton_and_xpbd_reach_the_same_state() {
         .zip(&b)
         .map(|(a, b)| (a - b).norm())
         .fold(0.0, f64::max);
+    println!("Newton vs XPBD: max vertex distance {gap:e} m");
     assert!(gap <= 1e-7, "Newton and XPBD differ by {gap:e} m");
 }
 

@@ -11,6 +11,7 @@ fn rest_state_is_in_equilibrium_to_round_off() {
     let (mesh, fixed) = box_scene();
     let sim = simulator(&mesh, &fixed, Method::Xpbd);
     let residual = sim.residual(mesh.vertices(), &Vector3::zeros()).unwrap();
+    println!("rest residual {residual:e}");
     assert!(residual <= 1e-13, "rest residual {residual:e}");
 }
 
@@ -80,7 +81,11 @@ fn path_independent(method: Method) {
         .zip(&direct)
         .map(|(a, b)| (a - b).norm())
         .fold(0.0, f64::max);
-    assert!(gap <= 1e-7, "{method:?}: 1 step vs 10 steps differ by {gap:e} m");
+    println!("{method:?}: 1 step vs 10 steps differ by {gap:e} m");
+    assert!(
+        gap <= 1e-7,
+        "{method:?}: 1 step vs 10 steps differ by {gap:e} m"
+    );
 }
 
 #[test]
@@ -121,6 +126,7 @@ fn mirror_symmetric(method: Method) {
     let gap = (0..x.len())
         .map(|v| (mirror(&x[v]) - y[image[v]]).norm())
         .fold(0.0, f64::max);
+    println!("{method:?}: mirror asymmetry {gap:e} m");
     assert!(gap <= 1e-8, "{method:?}: mirror asymmetry {gap:e} m");
 }
 
@@ -145,7 +151,11 @@ fn same_result_for_one_and_two_threads(method: Method) {
             sim.couple(mesh.vertices(), face, None).unwrap();
             let x = sim.solve(mesh.vertices(), &p).unwrap();
             let jacobian = sim.jacobian(&x, &p).unwrap();
-            (x, sim.last_report().unwrap().residual_history.clone(), jacobian)
+            (
+                x,
+                sim.last_report().unwrap().residual_history.clone(),
+                jacobian,
+            )
         })
     };
     let (x1, h1, j1) = run(1);

@@ -76,6 +76,15 @@ impl Default for SolverParams {
 }
 
 impl SolverParams {
+    /// The defaults for `method`, with that method's iteration cap.
+    pub fn for_method(method: Method) -> Self {
+        Self {
+            method,
+            max_iterations: method.default_max_iterations(),
+            ..Self::default()
+        }
+    }
+
     /// Checks the ranges.
     ///
     /// # Errors

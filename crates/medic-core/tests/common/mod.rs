@@ -25,11 +25,13 @@ pub fn simulator(mesh: &Arc<TetMesh>, fixed: &[usize], method: Method) -> Simula
         distance_modulus: 4e3,
         shape_modulus: 6e3,
     };
-    let params = SolverParams {
-        method,
-        ..SolverParams::default()
-    };
-    Simulator::new(mesh.clone(), fixed, material, params).unwrap()
+    Simulator::new(
+        mesh.clone(),
+        fixed,
+        material,
+        SolverParams::for_method(method),
+    )
+    .unwrap()
 }
 
 pub fn centroid(mesh: &TetMesh, face: usize) -> Vector3<f64> {
