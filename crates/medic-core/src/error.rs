@@ -1,7 +1,9 @@
 //! The crate-wide error: one variant per module's own `thiserror` enum, so a binding can map
 //! every core failure to its exception in one place.
 use crate::dynamics::SolverError;
+use crate::exposure::ExposureError;
 use crate::mesh::MeshError;
+use crate::raycast::RaycastError;
 
 /// Any failure of the core, tagged by the module that raised it.
 #[derive(Debug, thiserror::Error)]
@@ -12,4 +14,10 @@ pub enum CoreError {
     /// Invalid solver input, parameters, or a strict solve that did not converge.
     #[error(transparent)]
     Solver(#[from] SolverError),
+    /// Invalid dissection target, exposure parameters or state.
+    #[error(transparent)]
+    Exposure(#[from] ExposureError),
+    /// Invalid camera, pose, state, mask or renderer settings for ray casting.
+    #[error(transparent)]
+    Raycast(#[from] RaycastError),
 }

@@ -8,6 +8,8 @@
 pub mod diff;
 pub mod dynamics;
 mod error;
+pub mod exposure;
 pub mod mesh;
+pub mod raycast;
 
 pub use error::CoreError;

@@ -239,7 +239,11 @@ impl PyJacobianReport {
         format!(
             "JacobianReport(cg_iterations={}, factorized={})",
             self.inner.cg_iterations,
-            if self.inner.factorized { "True" } else { "False" }
+            if self.inner.factorized {
+                "True"
+            } else {
+                "False"
+            }
         )
     }
 }
@@ -504,7 +508,9 @@ impl PySimulator {
         radius: Option<f64>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let sim = &self.inner;
-        let jacobian = detached(py, || sim.candidate_jacobian(&h0.inner, &h0.x, face, radius))?;
+        let jacobian = detached(py, || {
+            sim.candidate_jacobian(&h0.inner, &h0.x, face, radius)
+        })?;
         blocks_to_py(py, &jacobian)
     }
 

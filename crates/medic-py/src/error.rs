@@ -3,10 +3,12 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use medic_core::dynamics::SolverError;
+use medic_core::exposure::ExposureError;
+use medic_core::raycast::RaycastError;
 use medic_core::CoreError;
 use pyo3::prelude::*;
 
-use crate::exceptions::{MEDIC_ERROR, MESH_ERROR, PARAMETER_ERROR, SOLVER_ERROR};
+use crate::exceptions::{GEOMETRY_ERROR, MEDIC_ERROR, MESH_ERROR, PARAMETER_ERROR, SOLVER_ERROR};
 
 /// The exception for a core error.
 pub fn to_py(error: impl Into<CoreError>) -> PyErr {
@@ -20,6 +22,21 @@ pub fn to_py(error: impl Into<CoreError>) -> PyErr {
         CoreError::Solver(
             SolverError::NotConverged { .. } | SolverError::NotPositiveDefinite(_),
         ) => SOLVER_ERROR.err(message),
+        CoreError::Exposure(
+            ExposureError::CoincidentTarget { .. }
+            | ExposureError::OffSurface { .. }
+            | ExposureError::NonFiniteTarget { .. },
+        ) => GEOMETRY_ERROR.err(message),
+        CoreError::Exposure(
+            ExposureError::InvalidParameter(_) | ExposureError::InvalidState(_),
+        ) => PARAMETER_ERROR.err(message),
+        CoreError::Raycast(
+            RaycastError::InvalidCamera(_)
+            | RaycastError::InvalidPose(_)
+            | RaycastError::InvalidState(_)
+            | RaycastError::InvalidMask(_)
+            | RaycastError::InvalidArgument(_),
+        ) => GEOMETRY_ERROR.err(message),
     }
 }
 

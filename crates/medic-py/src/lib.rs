@@ -7,13 +7,17 @@ mod arrays;
 mod dynamics;
 mod error;
 mod exceptions;
+mod exposure;
 mod mesh;
+mod raycast;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     exceptions::register(m)?;
     mesh::register(m)?;
     dynamics::register(m)?;
+    raycast::register(m)?;
+    exposure::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -173,7 +173,12 @@ fn both_triangles_by_rows(
 ) -> (Vec<usize>, Vec<u32>, Vec<u32>) {
     let mut rows: Vec<Vec<(u32, u32)>> = vec![Vec::new(); n];
     for col in 0..n {
-        for (k, &row) in row_idx.iter().enumerate().take(col_ptr[col + 1]).skip(col_ptr[col]) {
+        for (k, &row) in row_idx
+            .iter()
+            .enumerate()
+            .take(col_ptr[col + 1])
+            .skip(col_ptr[col])
+        {
             rows[row].push((col as u32, k as u32));
             if row != col {
                 rows[col].push((row as u32, k as u32));

@@ -52,7 +52,9 @@ pub(super) fn solve(
         let gradient = energy.gradient(x, rotations);
         let mut descent = vec![0.0; n];
         for &v in free {
-            let b = pattern.vertex_block(v).expect("free vertices are not fixed");
+            let b = pattern
+                .vertex_block(v)
+                .expect("free vertices are not fixed");
             for k in 0..3 {
                 descent[3 * b + k] = -gradient[v][k];
             }

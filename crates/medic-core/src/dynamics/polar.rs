@@ -33,7 +33,11 @@ fn manifold_newton(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Option<Matrix3<f64
     let mut r = *guess;
     for _ in 0..MAX_MANIFOLD_STEPS {
         let m = r.transpose() * a;
-        let u = Vector3::new(m[(2, 1)] - m[(1, 2)], m[(0, 2)] - m[(2, 0)], m[(1, 0)] - m[(0, 1)]);
+        let u = Vector3::new(
+            m[(2, 1)] - m[(1, 2)],
+            m[(0, 2)] - m[(2, 0)],
+            m[(1, 0)] - m[(0, 1)],
+        );
         if u.norm() <= 1e-15 {
             // Undo the slow drift from orthogonality that products of rotations accumulate.
             let inverse = r.try_inverse()?;

@@ -233,10 +233,17 @@ impl Simulator {
             Curvature::Exact,
         );
         let mut columns = jacobian_rhs(&matrix);
-        let guess = self.last_jacobian.as_ref().map(|memo| memo.columns.as_slice());
-        let report =
-            self.linear
-                .solve(&self.pattern, &matrix, &mut columns, guess, JACOBIAN_TOLERANCE)?;
+        let guess = self
+            .last_jacobian
+            .as_ref()
+            .map(|memo| memo.columns.as_slice());
+        let report = self.linear.solve(
+            &self.pattern,
+            &matrix,
+            &mut columns,
+            guess,
+            JACOBIAN_TOLERANCE,
+        )?;
         self.last_jacobian_report = Some(report);
         let mut jacobian = per_vertex(&self.pattern, x.len(), &columns);
         self.last_jacobian = Some(JacobianMemo {
@@ -405,8 +412,15 @@ impl Simulator {
 
     /// x_prev + J_d (p − p_prev) on the free vertices, boundary conditions for `p` imposed, when
     /// the last J_d was taken at exactly `x_prev`.
-    fn predicted_start(&self, x_prev: &[Vector3<f64>], p: &Vector3<f64>) -> Option<Vec<Vector3<f64>>> {
-        let memo = self.last_jacobian.as_ref().filter(|memo| memo.x == x_prev)?;
+    fn predicted_start(
+        &self,
+        x_prev: &[Vector3<f64>],
+        p: &Vector3<f64>,
+    ) -> Option<Vec<Vector3<f64>>> {
+        let memo = self
+            .last_jacobian
+            .as_ref()
+            .filter(|memo| memo.x == x_prev)?;
         let jacobian = per_vertex(&self.pattern, x_prev.len(), &memo.columns);
         let shift = p - memo.p;
         let mut x: Vec<Vector3<f64>> = x_prev
