@@ -29,5 +29,10 @@ lint: develop
 	$(BIN)/ruff check python tests benchmarks
 	$(BIN)/ruff format --check python tests benchmarks
 
-bench: develop
+# Benchmarks print the README's performance tables. The `bench` extra (CHOLMOD through
+# scikit-sparse) builds against Debian's libsuitesparse-dev and libopenblas-dev.
+bench: $(BIN)/maturin
+	VIRTUAL_ENV=$(abspath $(VENV)) $(BIN)/maturin develop --release --extras test,dev,bench
 	$(BIN)/python benchmarks/solver_convergence.py
+	$(BIN)/python benchmarks/jacobian.py
+	$(BIN)/python benchmarks/raycast.py
