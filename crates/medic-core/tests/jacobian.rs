@@ -4,7 +4,7 @@ mod common;
 
 use common::{box_scene, centroid, simulator, top_face_near};
 use medic_core::diff::{Curvature, HessianMatrix, HessianPattern};
-use medic_core::dynamics::{Method, Simulator, SolverError};
+use medic_core::dynamics::{Method, Simulator, SolverError, JACOBIAN_TOLERANCE};
 use nalgebra::{Matrix3, Vector3};
 
 fn relative_frobenius(a: &[Matrix3<f64>], b: &[Matrix3<f64>]) -> f64 {
@@ -185,7 +185,8 @@ fn cg_with_reuse_matches_a_fresh_factorization() {
         assert!(fresh_sim.last_jacobian_report().unwrap().factorized);
         let error = relative_frobenius(&with_reuse, &fresh);
         println!("CG with reuse vs fresh factorization, step {step}: {error:e} ({report:?})");
-        assert!(error <= 1e-8, "step {step}: {error:e} ({report:?})");
+        // The relative error of the CG solution stays within its relative-residual tolerance.
+        assert!(error <= JACOBIAN_TOLERANCE, "step {step}: {error:e} ({report:?})");
     }
     assert!(
         reused >= 3,

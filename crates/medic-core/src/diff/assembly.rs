@@ -5,7 +5,7 @@ use faer::sparse::SparseColMatRef;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
-use super::pattern::{HessianPattern, NO_SLOT};
+use super::pattern::{HessianPattern, EDGE_ENTRIES, TET_ENTRIES};
 use crate::dynamics::ElasticEnergy;
 
 /// Which Hessian to assemble.
@@ -39,27 +39,36 @@ impl HessianMatrix {
         curvature: Curvature,
     ) -> Self {
         let projected = curvature == Curvature::Projected;
-        let mut values = vec![0.0; pattern.n_entries()];
-        let tets: Vec<[[Matrix3<f64>; 4]; 4]> = (0..energy.shape.tets.len())
+        let n_tets = energy.shape.tets.len();
+        let mut buffer =
+            vec![0.0; n_tets * TET_ENTRIES + energy.distance.edges.len() * EDGE_ENTRIES];
+        let (tet_part, edge_part) = buffer.split_at_mut(n_tets * TET_ENTRIES);
+        tet_part
+            .par_chunks_mut(TET_ENTRIES)
+            .enumerate()
+            .for_each(|(t, out)| {
+                let blocks = energy.shape.hessian(x, t, &rotations[t], projected);
+                for (ij, block) in blocks.iter().flatten().enumerate() {
+                    write_block(&mut out[ij * 9..(ij + 1) * 9], block, 1.0);
+                }
+            });
+        edge_part
+            .par_chunks_mut(EDGE_ENTRIES)
+            .enumerate()
+            .for_each(|(e, out)| {
+                let block = energy.distance.hessian_block(x, e, projected);
+                write_block(&mut out[..9], &block, 1.0);
+                write_block(&mut out[9..], &block, -1.0);
+            });
+        let values: Vec<f64> = (0..pattern.n_entries())
             .into_par_iter()
-            .map(|t| energy.shape.hessian(x, t, &rotations[t], projected))
+            .map(|slot| {
+                pattern.gather_src[pattern.gather_ptr[slot]..pattern.gather_ptr[slot + 1]]
+                    .iter()
+                    .map(|&source| buffer[source as usize])
+                    .sum()
+            })
             .collect();
-        for (blocks, slots) in tets.iter().zip(&pattern.tet_slots) {
-            for (ij, block) in blocks.iter().flatten().enumerate() {
-                scatter(&mut values, &slots[ij * 9..(ij + 1) * 9], block, 1.0);
-            }
-        }
-        let edges: Vec<Matrix3<f64>> = (0..energy.distance.edges.len())
-            .into_par_iter()
-            .map(|e| energy.distance.hessian_block(x, e, projected))
-            .collect();
-        for (e, block) in edges.iter().enumerate() {
-            let slots = &pattern.edge_slots[e];
-            scatter(&mut values, &slots[..9], block, 1.0);
-            scatter(&mut values, &slots[9..18], block, 1.0);
-            // K is symmetric, so the transposed off-diagonal block is −K as well.
-            scatter(&mut values, &slots[18..], block, -1.0);
-        }
         let mut matrix = Self {
             values,
             coupling_rhs: vec![[0.0; 3]; pattern.n_dofs()],
@@ -137,13 +146,11 @@ impl HessianMatrix {
     }
 }
 
-fn scatter(values: &mut [f64], slots: &[u32], block: &Matrix3<f64>, sign: f64) {
+/// Writes `sign · block` row-major into `out` (9 entries).
+fn write_block(out: &mut [f64], block: &Matrix3<f64>, sign: f64) {
     for r in 0..3 {
         for c in 0..3 {
-            let slot = slots[r * 3 + c];
-            if slot != NO_SLOT {
-                values[slot as usize] += sign * block[(r, c)];
-            }
+            out[r * 3 + c] = sign * block[(r, c)];
         }
     }
 }

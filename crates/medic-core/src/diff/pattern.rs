@@ -9,7 +9,11 @@ use crate::dynamics::SolverError;
 use crate::mesh::TetMesh;
 
 /// No value slot (an upper-triangle entry, or a fixed vertex).
-pub(super) const NO_SLOT: u32 = u32::MAX;
+const NO_SLOT: u32 = u32::MAX;
+/// Entries of one tet's 12×12 Hessian in the assembly buffer.
+pub(super) const TET_ENTRIES: usize = 144;
+/// Entries of one edge in the assembly buffer: its block K, then −K.
+pub(super) const EDGE_ENTRIES: usize = 18;
 
 /// Pattern, symbolic factorization and element-to-value maps.
 #[derive(Debug, Clone)]
@@ -17,12 +21,12 @@ pub struct HessianPattern {
     vertex_block: Vec<Option<usize>>,
     symbolic: SymbolicSparseColMat<usize>,
     llt: SymbolicLlt<usize>,
-    /// Per tet: value index of entry (r, c) of block (i, j) at `((i * 4 + j) * 9 + r * 3 + c)`.
-    pub(super) tet_slots: Vec<[u32; 144]>,
-    /// Per edge: blocks (a, a), (b, b) and the lower one of (a, b) / (b, a), 9 entries each.
-    pub(super) edge_slots: Vec<[u32; 27]>,
-    /// Per edge: whether the stored off-diagonal block is (b, a), i.e. transposed.
-    pub(super) edge_transposed: Vec<bool>,
+    /// Assembly by gathering, so that it runs in parallel and sums in a fixed order: value
+    /// slot s is the sum of the element contributions `gather_src[gather_ptr[s]..gather_ptr[s + 1]]`,
+    /// indices into a flat buffer of [`TET_ENTRIES`] entries per tet (entry (r, c) of block
+    /// (i, j) at (i·4 + j)·9 + r·3 + c) followed by [`EDGE_ENTRIES`] per edge (K, then −K).
+    pub(super) gather_ptr: Vec<usize>,
+    pub(super) gather_src: Vec<u32>,
     /// Both triangles by rows, for parallel products: row starts, column of each entry, and
     /// the index of its value in the lower-triangle storage.
     pub(super) full_row_ptr: Vec<usize>,
@@ -83,33 +87,52 @@ impl HessianPattern {
             vertex_block,
             symbolic,
             llt,
-            tet_slots: Vec::with_capacity(mesh.tets().len()),
-            edge_slots: Vec::with_capacity(mesh.edges().len()),
-            edge_transposed: Vec::with_capacity(mesh.edges().len()),
+            gather_ptr: Vec::new(),
+            gather_src: Vec::new(),
             full_row_ptr,
             full_col,
             full_slot,
         };
-        for tet in mesh.tets() {
-            let mut slots = [NO_SLOT; 144];
+        // (slot, buffer index) for every stored contribution, then grouped by slot.
+        let mut pairs: Vec<(u32, u32)> = Vec::new();
+        for (t, tet) in mesh.tets().iter().enumerate() {
             for i in 0..4 {
                 for j in 0..4 {
-                    let block = pattern.block_slots(tet[i], tet[j]);
-                    slots[(i * 4 + j) * 9..(i * 4 + j + 1) * 9].copy_from_slice(&block);
+                    let base = t * TET_ENTRIES + (i * 4 + j) * 9;
+                    for (entry, &slot) in pattern.block_slots(tet[i], tet[j]).iter().enumerate() {
+                        if slot != NO_SLOT {
+                            pairs.push((slot, (base + entry) as u32));
+                        }
+                    }
                 }
             }
-            pattern.tet_slots.push(slots);
         }
-        for &[a, b] in mesh.edges() {
-            let mut slots = [NO_SLOT; 27];
-            slots[..9].copy_from_slice(&pattern.block_slots(a, a));
-            slots[9..18].copy_from_slice(&pattern.block_slots(b, b));
-            let transposed = pattern.vertex_block[a] < pattern.vertex_block[b];
-            let (row, col) = if transposed { (b, a) } else { (a, b) };
-            slots[18..].copy_from_slice(&pattern.block_slots(row, col));
-            pattern.edge_slots.push(slots);
-            pattern.edge_transposed.push(transposed);
+        let edge_base = mesh.tets().len() * TET_ENTRIES;
+        for (e, &[a, b]) in mesh.edges().iter().enumerate() {
+            let base = edge_base + e * EDGE_ENTRIES;
+            let lower = if pattern.vertex_block[a] < pattern.vertex_block[b] {
+                (b, a)
+            } else {
+                (a, b)
+            };
+            // K on both diagonal blocks; −K (symmetric, so also its transpose) off the diagonal.
+            for (block, offset) in [((a, a), 0), ((b, b), 0), (lower, 9)] {
+                for (entry, &slot) in pattern.block_slots(block.0, block.1).iter().enumerate() {
+                    if slot != NO_SLOT {
+                        pairs.push((slot, (base + offset + entry) as u32));
+                    }
+                }
+            }
         }
+        pairs.sort_unstable();
+        pattern.gather_ptr = vec![0; pattern.n_entries() + 1];
+        for &(slot, _) in &pairs {
+            pattern.gather_ptr[slot as usize + 1] += 1;
+        }
+        for s in 0..pattern.n_entries() {
+            pattern.gather_ptr[s + 1] += pattern.gather_ptr[s];
+        }
+        pattern.gather_src = pairs.into_iter().map(|(_, source)| source).collect();
         Ok(pattern)
     }
 

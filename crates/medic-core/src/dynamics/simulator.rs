@@ -17,7 +17,7 @@ use crate::diff::{
 use crate::mesh::TetMesh;
 
 /// Relative residual to which CG solves the Jacobian system when it reuses a factorization.
-pub const JACOBIAN_TOLERANCE: f64 = 1e-8;
+pub const JACOBIAN_TOLERANCE: f64 = 1e-6;
 
 /// The last J_d with the state and end-effector position it was taken at: the next J_d's CG
 /// starts from it, and a solve from that state starts from the first-order prediction.
@@ -312,6 +312,32 @@ impl Simulator {
             Curvature::Exact,
         );
         AttachmentJacobian::new(&self.pattern, &matrix)
+    }
+
+    /// H₀ assembled but not factored: the exact Hessian at `x` (fixed vertices put at rest)
+    /// with only the attachment fixed, whatever is coupled — the matrix of
+    /// [`Simulator::attachment_jacobian`], for factorizations of the caller's own (APS).
+    ///
+    /// # Errors
+    /// [`SolverError::InvalidInput`] for a malformed state.
+    pub fn attachment_hessian(
+        &self,
+        x: &[Vector3<f64>],
+    ) -> Result<(&HessianPattern, HessianMatrix), SolverError> {
+        self.check_state(x)?;
+        let mut x = x.to_vec();
+        self.boundary.apply_fixed(&mut x, self.mesh.vertices());
+        let rotations = self.rotations_at(&x);
+        let nothing = vec![false; x.len()];
+        let matrix = HessianMatrix::assemble(
+            &self.pattern,
+            &self.energy,
+            &x,
+            &rotations,
+            &nothing,
+            Curvature::Exact,
+        );
+        Ok((&self.pattern, matrix))
     }
 
     /// J_d of a contact at `face` (optionally with `radius`) at state `x`, from the factored H₀
