@@ -4,7 +4,7 @@ The tissue model lives in the Rust core (``medic._core``); this package re-expor
 the Python-side pieces (mesh generators and I/O in :mod:`medic.mesh`, the CLI).
 """
 
-from medic import mesh
+from medic import mesh, report
 from medic._core import (
     AttachmentJacobian,
     Camera,
@@ -20,11 +20,14 @@ from medic._core import (
     Observation,
     ParameterError,
     PerceptionError,
+    PointCloudObservation,
     RaycastScene,
+    RegistrationReport,
     RenderResult,
     RobotError,
     SafetyViolation,
     SceneError,
+    Selection,
     Simulator,
     SolveReport,
     SolverError,
@@ -34,6 +37,7 @@ from medic._core import (
     TetMesh,
     __version__,
     raycast,
+    select_assistance_position,
     visible_faces,
 )
 
@@ -52,11 +56,14 @@ __all__ = [
     "Observation",
     "ParameterError",
     "PerceptionError",
+    "PointCloudObservation",
     "RaycastScene",
+    "RegistrationReport",
     "RenderResult",
     "RobotError",
     "SafetyViolation",
     "SceneError",
+    "Selection",
     "Simulator",
     "SolveReport",
     "SolverError",
@@ -67,5 +74,7 @@ __all__ = [
     "__version__",
     "mesh",
     "raycast",
+    "report",
+    "select_assistance_position",
     "visible_faces",
 ]

@@ -1,9 +1,11 @@
 //! The crate-wide error: one variant per module's own `thiserror` enum, so a binding can map
 //! every core failure to its exception in one place.
+use crate::aps::ApsError;
 use crate::dynamics::SolverError;
 use crate::exposure::ExposureError;
 use crate::mesh::MeshError;
 use crate::raycast::RaycastError;
+use crate::registration::RegistrationError;
 
 /// Any failure of the core, tagged by the module that raised it.
 #[derive(Debug, thiserror::Error)]
@@ -20,4 +22,10 @@ pub enum CoreError {
     /// Invalid camera, pose, state, mask or renderer settings for ray casting.
     #[error(transparent)]
     Raycast(#[from] RaycastError),
+    /// Invalid APS parameters or inputs, or no admissible assistance position.
+    #[error(transparent)]
+    Aps(#[from] ApsError),
+    /// Invalid registration observation or settings.
+    #[error(transparent)]
+    Registration(#[from] RegistrationError),
 }

@@ -5,11 +5,13 @@
 //! newtons); positions are `nalgebra::Vector3<f64>` per vertex.
 #![warn(missing_docs)]
 
+pub mod aps;
 pub mod diff;
 pub mod dynamics;
 mod error;
 pub mod exposure;
 pub mod mesh;
 pub mod raycast;
+pub mod registration;
 
 pub use error::CoreError;

@@ -186,7 +186,10 @@ fn cg_with_reuse_matches_a_fresh_factorization() {
         let error = relative_frobenius(&with_reuse, &fresh);
         println!("CG with reuse vs fresh factorization, step {step}: {error:e} ({report:?})");
         // The relative error of the CG solution stays within its relative-residual tolerance.
-        assert!(error <= JACOBIAN_TOLERANCE, "step {step}: {error:e} ({report:?})");
+        assert!(
+            error <= JACOBIAN_TOLERANCE,
+            "step {step}: {error:e} ({report:?})"
+        );
     }
     assert!(
         reused >= 3,

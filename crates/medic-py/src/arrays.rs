@@ -48,10 +48,10 @@ fn checked<T: numpy::Element + Copy>(
     let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
     if !kinds.contains(kind.as_str()) {
         let found: String = array.getattr("dtype")?.str()?.extract()?;
-        let wanted = if kinds.contains('f') {
-            "real numbers"
-        } else {
-            "integers"
+        let wanted = match kinds {
+            "b" => "booleans (a mask)",
+            k if k.contains('f') => "real numbers",
+            _ => "integers",
         };
         return Err(arg.err(format!("{name} must hold {wanted}, got dtype {found}")));
     }
@@ -91,17 +91,32 @@ pub fn reals(obj: &Bound<'_, PyAny>, name: &str, arg: Arg) -> PyResult<(Vec<f64>
     Ok((a.values, a.shape))
 }
 
-/// An (N, 3) array of finite points (m).
-pub fn points(obj: &Bound<'_, PyAny>, name: &str, arg: Arg) -> PyResult<Vec<Vector3<f64>>> {
+/// An (N, 3) array of points (m), possibly with NaN/inf (for data the core filters itself,
+/// such as point clouds).
+pub fn raw_points(obj: &Bound<'_, PyAny>, name: &str, arg: Arg) -> PyResult<Vec<Vector3<f64>>> {
     let a = checked::<f64>(obj, name, arg, "fiu", "float64")?;
     check_shape(&a.shape, &[None, Some(3)], name, arg)?;
-    if let Some(i) = a.values.iter().position(|v| !v.is_finite()) {
-        return Err(arg.err(format!("{name} row {} has a non-finite coordinate", i / 3)));
-    }
     Ok(a.values
         .chunks_exact(3)
         .map(|c| Vector3::new(c[0], c[1], c[2]))
         .collect())
+}
+
+/// An (N, 3) array of finite points (m).
+pub fn points(obj: &Bound<'_, PyAny>, name: &str, arg: Arg) -> PyResult<Vec<Vector3<f64>>> {
+    let points = raw_points(obj, name, arg)?;
+    if let Some(row) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+        return Err(arg.err(format!("{name} row {row} has a non-finite coordinate")));
+    }
+    Ok(points)
+}
+
+/// A (F,) boolean mask, one entry per surface face; other dtypes (face indices, 0/1
+/// integers) are rejected.
+pub fn face_mask(obj: &Bound<'_, PyAny>, name: &str, arg: Arg) -> PyResult<Vec<bool>> {
+    let a = checked::<bool>(obj, name, arg, "b", "bool")?;
+    check_shape(&a.shape, &[None], name, arg)?;
+    Ok(a.values)
 }
 
 /// A (3,) finite point (m).

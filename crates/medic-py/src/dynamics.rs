@@ -10,6 +10,7 @@ use crate::arrays::{self, Arg};
 use crate::error::{detached, to_py};
 use crate::exceptions::PARAMETER_ERROR;
 use crate::mesh::PyTetMesh;
+use crate::registration::{PyPointCloudObservation, PyRegistrationReport};
 
 /// Moduli (Pa) of the distance and shape-matching terms (DESIGN.md §3).
 #[pyclass(name = "Material", module = "medic", frozen)]
@@ -270,7 +271,7 @@ fn blocks_to_py<'py>(py: Python<'py>, blocks: &[Matrix3<f64>]) -> PyResult<Bound
 /// Quasi-static simulator of a tissue mesh with a fixed attachment and an end-effector coupling.
 #[pyclass(name = "Simulator", module = "medic")]
 pub struct PySimulator {
-    inner: Simulator,
+    pub(crate) inner: Simulator,
     mesh: Py<PyTetMesh>,
 }
 
@@ -365,18 +366,35 @@ impl PySimulator {
     }
 
     /// x = f(x_prev, p): the equilibrium reached from `x_prev` (N, 3) with the end effector at
-    /// `p` (3,), metres.
+    /// `p` (3,), metres; with `observation`, the state registered to its point cloud
+    /// (Algorithm 1 line 11; see `last_registration_report`).
+    #[pyo3(signature = (x_prev, p, *, observation = None))]
     fn solve<'py>(
         &mut self,
         py: Python<'py>,
         x_prev: &Bound<'py, PyAny>,
         p: &Bound<'py, PyAny>,
+        observation: Option<PyRef<'py, PyPointCloudObservation>>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let x_prev = arrays::points(x_prev, "x_prev", Arg::Parameter)?;
         let p = arrays::point(p, "p", Arg::Parameter)?;
         let sim = &mut self.inner;
-        let x = detached(py, || sim.solve(&x_prev, &p))?;
+        let x = match observation {
+            None => detached(py, || sim.solve(&x_prev, &p))?,
+            Some(observation) => {
+                let observation = &observation.inner;
+                detached(py, || sim.solve_observed(&x_prev, &p, observation))?
+            }
+        };
         arrays::points_to_py(py, &x)
+    }
+
+    /// Report of the last registered solve (None before the first).
+    #[getter]
+    fn last_registration_report(&self) -> Option<PyRegistrationReport> {
+        self.inner
+            .last_registration_report()
+            .map(|r| PyRegistrationReport { inner: r.clone() })
     }
 
     /// Report of the last solve (None before the first).

@@ -2,6 +2,7 @@
 //! without the GIL and turns a Rust panic into `MedicError` instead of a crash.
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
+use medic_core::aps::ApsError;
 use medic_core::dynamics::SolverError;
 use medic_core::exposure::ExposureError;
 use medic_core::raycast::RaycastError;
@@ -37,6 +38,13 @@ pub fn to_py(error: impl Into<CoreError>) -> PyErr {
             | RaycastError::InvalidMask(_)
             | RaycastError::InvalidArgument(_),
         ) => GEOMETRY_ERROR.err(message),
+        CoreError::Aps(ApsError::InvalidParameter(_) | ApsError::InvalidInput(_)) => {
+            PARAMETER_ERROR.err(message)
+        }
+        CoreError::Aps(ApsError::NoCandidate(_)) => GEOMETRY_ERROR.err(message),
+        CoreError::Aps(ApsError::Solver(inner)) => to_py(inner),
+        CoreError::Registration(_) => PARAMETER_ERROR.err(message),
+        CoreError::Aps(ApsError::Exposure(inner)) => to_py(inner),
     }
 }
 

@@ -164,7 +164,7 @@ impl PyObservation {
 /// error o* - O and J_O = dO/dx.
 #[pyclass(name = "ExposureObjective", module = "medic", frozen)]
 pub struct PyExposureObjective {
-    inner: ExposureObjective,
+    pub(crate) inner: ExposureObjective,
     dissection: Py<PyDissection>,
 }
 

@@ -3,6 +3,7 @@
 //! `medic.MedicError` tree (exceptions.rs), mapped in one place (error.rs).
 use pyo3::prelude::*;
 
+mod aps;
 mod arrays;
 mod dynamics;
 mod error;
@@ -10,6 +11,7 @@ mod exceptions;
 mod exposure;
 mod mesh;
 mod raycast;
+mod registration;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -18,6 +20,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     dynamics::register(m)?;
     raycast::register(m)?;
     exposure::register(m)?;
+    aps::register(m)?;
+    registration::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

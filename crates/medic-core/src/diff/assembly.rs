@@ -6,6 +6,7 @@ use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use super::pattern::{HessianPattern, EDGE_ENTRIES, TET_ENTRIES};
+use crate::dynamics::constraints::Attachments;
 use crate::dynamics::ElasticEnergy;
 
 /// Which Hessian to assemble.
@@ -33,6 +34,20 @@ impl HessianMatrix {
     pub fn assemble(
         pattern: &HessianPattern,
         energy: &ElasticEnergy,
+        x: &[Vector3<f64>],
+        rotations: &[Matrix3<f64>],
+        is_coupled: &[bool],
+        curvature: Curvature,
+    ) -> Self {
+        Self::assemble_with(pattern, energy, None, x, rotations, is_coupled, curvature)
+    }
+
+    /// [`HessianMatrix::assemble`] with soft attachment terms added (their triangles' vertices
+    /// share tets, so their blocks lie in the pattern).
+    pub fn assemble_with(
+        pattern: &HessianPattern,
+        energy: &ElasticEnergy,
+        attachments: Option<&Attachments>,
         x: &[Vector3<f64>],
         rotations: &[Matrix3<f64>],
         is_coupled: &[bool],
@@ -69,6 +84,14 @@ impl HessianMatrix {
                     .sum()
             })
             .collect();
+        let mut values = values;
+        for term in attachments.iter().flat_map(|a| &a.terms) {
+            for (i, &a) in term.vertices.iter().enumerate() {
+                for (j, &b) in term.vertices.iter().enumerate() {
+                    pattern.add_block(&mut values, a, b, &term.hessian_block(i, j));
+                }
+            }
+        }
         let mut matrix = Self {
             values,
             coupling_rhs: vec![[0.0; 3]; pattern.n_dofs()],

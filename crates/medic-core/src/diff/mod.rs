@@ -7,6 +7,8 @@ mod factor;
 mod jacobian;
 mod pattern;
 mod reuse;
+mod selected_inverse;
+mod supernodal;
 
 pub use assembly::{Curvature, HessianMatrix};
 pub use cg::{pcg, CgOutcome};
@@ -14,3 +16,5 @@ pub use factor::Factorization;
 pub use jacobian::{jacobian_rhs, per_vertex, AttachmentJacobian};
 pub use pattern::HessianPattern;
 pub use reuse::{LinearSolveReport, ReusePolicy, ReusingSolver};
+pub use selected_inverse::SelectedInverse;
+pub use supernodal::{SupernodalCholesky, SupernodalSymbolic, SupernodeLayout};

@@ -4,6 +4,7 @@
 use faer::sparse::linalg::solvers::SymbolicLlt;
 use faer::sparse::SymbolicSparseColMat;
 use faer::Side;
+use nalgebra::Matrix3;
 
 use crate::dynamics::SolverError;
 use crate::mesh::TetMesh;
@@ -159,6 +160,17 @@ impl HessianPattern {
     /// Number of stored (lower-triangle) entries.
     pub fn n_entries(&self) -> usize {
         self.symbolic.row_idx().len()
+    }
+
+    /// Adds the lower-triangle entries of `block` (rows of vertex a, columns of vertex b) to
+    /// `values`; entries in the upper triangle or on fixed vertices are skipped, so adding both
+    /// (a, b) and (b, a) of a symmetric term fills its lower triangle once.
+    pub(super) fn add_block(&self, values: &mut [f64], a: usize, b: usize, block: &Matrix3<f64>) {
+        for (entry, &slot) in self.block_slots(a, b).iter().enumerate() {
+            if slot != NO_SLOT {
+                values[slot as usize] += block[(entry / 3, entry % 3)];
+            }
+        }
     }
 
     /// Value indices of entry (r, c) of the block (rows of vertex a, columns of vertex b), or

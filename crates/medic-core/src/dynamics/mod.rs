@@ -20,4 +20,4 @@ pub use error::SolverError;
 pub use material::Material;
 pub use params::{Method, SolveReport, SolverParams};
 pub use polar::polar_rotation;
-pub use simulator::{Simulator, JACOBIAN_TOLERANCE};
+pub use simulator::{Simulator, JACOBIAN_TOLERANCE, OUTER_TOLERANCE};

@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector3};
 
+use super::constraints::Attachments;
 use super::{ElasticEnergy, Method, SolveReport, SolverError, SolverParams};
 use crate::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
 
@@ -23,6 +24,33 @@ pub(super) struct NewtonProblem<'a> {
     pub pattern: &'a HessianPattern,
     pub free: &'a [usize],
     pub is_coupled: &'a [bool],
+    /// Soft attachments added to the energy (the registration's Chamfer terms), if any.
+    pub attachments: Option<&'a Attachments>,
+}
+
+impl NewtonProblem<'_> {
+    /// Total energy (J): elastic plus attachments.
+    fn value(&self, x: &[Vector3<f64>], rotations: &[Matrix3<f64>]) -> f64 {
+        self.energy.value(x, rotations) + self.attachments.map_or(0.0, |a| a.energy(x))
+    }
+
+    /// ∂(total energy)/∂x (N), one row per vertex.
+    fn gradient(&self, x: &[Vector3<f64>], rotations: &[Matrix3<f64>]) -> Vec<Vector3<f64>> {
+        let mut gradient = self.energy.gradient(x, rotations);
+        if let Some(attachments) = self.attachments {
+            attachments.add_gradient(x, &mut gradient);
+        }
+        gradient
+    }
+
+    /// The dimensionless residual of `gradient`: max over free vertices / F.
+    fn residual(&self, gradient: &[Vector3<f64>]) -> f64 {
+        self.free
+            .iter()
+            .map(|&v| gradient[v].norm())
+            .fold(0.0, f64::max)
+            / self.energy.characteristic_force()
+    }
 }
 
 /// Iterates from `x` (boundary conditions applied) to the residual tolerance or the cap.
@@ -41,15 +69,16 @@ pub(super) fn solve(
         pattern,
         free,
         is_coupled,
+        attachments,
     } = *problem;
     let start = Instant::now();
     let mut report = SolveReport::new(Method::Newton);
     energy.update_rotations(x, rotations);
-    let mut residual = energy.residual(x, rotations, free);
+    let mut gradient = problem.gradient(x, rotations);
+    let mut residual = problem.residual(&gradient);
     report.record(residual, start.elapsed().as_secs_f64());
     let n = pattern.n_dofs();
     while residual > params.tolerance && report.iterations < params.max_iterations {
-        let gradient = energy.gradient(x, rotations);
         let mut descent = vec![0.0; n];
         for &v in free {
             let b = pattern
@@ -61,8 +90,15 @@ pub(super) fn solve(
         }
         let mut direction = None;
         for curvature in [Curvature::Exact, Curvature::Projected] {
-            let hessian =
-                HessianMatrix::assemble(pattern, energy, x, rotations, is_coupled, curvature);
+            let hessian = HessianMatrix::assemble_with(
+                pattern,
+                energy,
+                attachments,
+                x,
+                rotations,
+                is_coupled,
+                curvature,
+            );
             let mut step = descent.clone();
             match linear.solve(pattern, &hessian, &mut step, None, FORCING) {
                 Ok(linear_report) => {
@@ -85,8 +121,9 @@ pub(super) fn solve(
                 "no descent direction from the projected Hessian".into(),
             )
         })?;
-        line_search(energy, pattern, free, &gradient, &direction, x, rotations);
-        residual = energy.residual(x, rotations, free);
+        line_search(problem, &gradient, &direction, x, rotations);
+        gradient = problem.gradient(x, rotations);
+        residual = problem.residual(&gradient);
         report.iterations += 1;
         report.record(residual, start.elapsed().as_secs_f64());
     }
@@ -97,14 +134,18 @@ pub(super) fn solve(
 /// Backtracking on E along `direction` (DOF order) from `x`; leaves `x` and `rotations` at the
 /// accepted point. A slack of round-off size lets the last steps near the minimum through.
 fn line_search(
-    energy: &ElasticEnergy,
-    pattern: &HessianPattern,
-    free: &[usize],
+    problem: &NewtonProblem,
     gradient: &[Vector3<f64>],
     direction: &[f64],
     x: &mut [Vector3<f64>],
     rotations: &mut [Matrix3<f64>],
 ) {
+    let NewtonProblem {
+        energy,
+        pattern,
+        free,
+        ..
+    } = *problem;
     let step = |v: usize| {
         let b = pattern
             .vertex_block(v)
@@ -112,7 +153,7 @@ fn line_search(
         Vector3::new(direction[3 * b], direction[3 * b + 1], direction[3 * b + 2])
     };
     let slope: f64 = free.iter().map(|&v| gradient[v].dot(&step(v))).sum();
-    let e0 = energy.value(x, rotations);
+    let e0 = problem.value(x, rotations);
     let origin: Vec<Vector3<f64>> = free.iter().map(|&v| x[v]).collect();
     let mut trial_rotations = rotations.to_vec();
     let mut alpha = 1.0;
@@ -122,7 +163,7 @@ fn line_search(
         }
         trial_rotations.copy_from_slice(rotations);
         energy.update_rotations(x, &mut trial_rotations);
-        let e = energy.value(x, &trial_rotations);
+        let e = problem.value(x, &trial_rotations);
         if e <= e0 + ARMIJO * alpha * slope + 1e-13 * e0.abs() {
             rotations.copy_from_slice(&trial_rotations);
             return;

@@ -6,6 +6,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use super::boundary::contact_patch;
 use super::colouring::Colouring;
+use super::constraints::Attachments;
 use super::newton::{self, NewtonProblem};
 use super::{
     xpbd, Boundary, ElasticEnergy, Material, Method, SolveReport, SolverError, SolverParams,
@@ -15,6 +16,14 @@ use crate::diff::{
     LinearSolveReport, ReusingSolver,
 };
 use crate::mesh::TetMesh;
+use crate::registration::{
+    chamfer_attachments, CloudIndex, PointCloudObservation, RegistrationReport,
+};
+use crate::CoreError;
+
+/// A registered solve stops its outer iterations when the total energy fell by at most this
+/// fraction in the last one.
+pub const OUTER_TOLERANCE: f64 = 1e-4;
 
 /// Relative residual to which CG solves the Jacobian system when it reuses a factorization.
 pub const JACOBIAN_TOLERANCE: f64 = 1e-6;
@@ -43,6 +52,7 @@ pub struct Simulator {
     last_report: Option<SolveReport>,
     last_jacobian_report: Option<LinearSolveReport>,
     last_jacobian: Option<JacobianMemo>,
+    last_registration_report: Option<RegistrationReport>,
 }
 
 impl Simulator {
@@ -77,6 +87,7 @@ impl Simulator {
             last_report: None,
             last_jacobian_report: None,
             last_jacobian: None,
+            last_registration_report: None,
         })
     }
 
@@ -153,14 +164,7 @@ impl Simulator {
         x_prev: &[Vector3<f64>],
         p: &Vector3<f64>,
     ) -> Result<Vec<Vector3<f64>>, SolverError> {
-        let mut x = self.constrained(x_prev, p)?;
-        if let Some(predicted) = self.predicted_start(x_prev, p) {
-            let rotations = self.rotations_at(&predicted);
-            let plain = self.rotations_at(&x);
-            if self.energy.value(&predicted, &rotations) < self.energy.value(&x, &plain) {
-                x = predicted;
-            }
-        }
+        let mut x = self.start(x_prev, p)?;
         let report = match self.params.method {
             Method::Xpbd => xpbd::solve(
                 &self.energy,
@@ -170,22 +174,123 @@ impl Simulator {
                 &mut x,
                 &mut self.rotations,
             ),
-            Method::Newton => {
-                let problem = NewtonProblem {
-                    energy: &self.energy,
-                    pattern: &self.pattern,
-                    free: self.boundary.free(),
-                    is_coupled: &self.boundary.coupled_mask(),
-                };
-                newton::solve(
-                    &problem,
-                    &self.params,
-                    &mut self.linear,
-                    &mut x,
-                    &mut self.rotations,
-                )?
+            Method::Newton => self.newton(&mut x, None)?,
+        };
+        self.finish(report)?;
+        Ok(x)
+    }
+
+    /// The registered state x_t (Algorithm 1 line 11, paper Eq. 17): f(x_prev, p) with the
+    /// Chamfer terms of `observation` added to the energy, their correspondences recomputed at
+    /// the start of each outer iteration until the total energy stops falling (relative
+    /// decrease ≤ [`OUTER_TOLERANCE`]) or the cap. Each inner minimisation is a Newton solve
+    /// reusing the factorization. With no pair to fit (empty cloud, nothing visible) the result
+    /// is the plain forward model, reported as a fall-back in
+    /// [`Simulator::last_registration_report`].
+    ///
+    /// # Errors
+    /// [`SolverError::InvalidParameter`] unless the method is Newton; the errors of
+    /// [`Simulator::solve`]; `RegistrationError::InvalidMask` for a mask of the wrong length.
+    pub fn solve_observed(
+        &mut self,
+        x_prev: &[Vector3<f64>],
+        p: &Vector3<f64>,
+        observation: &PointCloudObservation,
+    ) -> Result<Vec<Vector3<f64>>, CoreError> {
+        if self.params.method != Method::Newton {
+            return Err(SolverError::InvalidParameter(
+                "registration needs method \"newton\"".into(),
+            )
+            .into());
+        }
+        let mut x = self.start(x_prev, p)?;
+        let mut registration = RegistrationReport {
+            dropped_points: observation.dropped,
+            ..RegistrationReport::default()
+        };
+        let sample_stiffness =
+            observation.weight * self.energy.characteristic_force() / self.mesh.mean_edge_length();
+        let index = CloudIndex::new(&observation.points);
+        let mut last = None;
+        for _ in 0..observation.max_outer_iterations {
+            let Some(index) = &index else { break };
+            let (terms, counts) =
+                chamfer_attachments(&self.mesh, &x, observation, index, sample_stiffness)?;
+            if terms.terms.is_empty() {
+                break;
+            }
+            registration.model_to_cloud = counts.model_to_cloud;
+            registration.cloud_to_model = counts.cloud_to_model;
+            self.energy.update_rotations(&x, &mut self.rotations);
+            let before = self.energy.value(&x, &self.rotations) + terms.energy(&x);
+            last = Some(self.newton(&mut x, Some(&terms))?);
+            let after = self.energy.value(&x, &self.rotations) + terms.energy(&x);
+            registration.total_energy.extend([before, after]);
+            registration.outer_iterations += 1;
+            if before - after <= OUTER_TOLERANCE * before.abs() {
+                break;
+            }
+        }
+        let report = match last {
+            Some(report) => report,
+            None => {
+                registration.fell_back = true;
+                self.newton(&mut x, None)?
             }
         };
+        self.last_registration_report = Some(registration);
+        self.finish(report)?;
+        Ok(x)
+    }
+
+    /// What the last [`Simulator::solve_observed`] did.
+    pub fn last_registration_report(&self) -> Option<&RegistrationReport> {
+        self.last_registration_report.as_ref()
+    }
+
+    /// The boundary conditions for `p` imposed on `x_prev`, replaced by the first-order
+    /// prediction x_prev + J_d (p − p_prev) when the last J_d was taken at `x_prev` and the
+    /// prediction has the lower energy.
+    fn start(
+        &self,
+        x_prev: &[Vector3<f64>],
+        p: &Vector3<f64>,
+    ) -> Result<Vec<Vector3<f64>>, SolverError> {
+        let x = self.constrained(x_prev, p)?;
+        if let Some(predicted) = self.predicted_start(x_prev, p) {
+            let rotations = self.rotations_at(&predicted);
+            let plain = self.rotations_at(&x);
+            if self.energy.value(&predicted, &rotations) < self.energy.value(&x, &plain) {
+                return Ok(predicted);
+            }
+        }
+        Ok(x)
+    }
+
+    /// Newton from `x` with the current coupling and optional extra attachments.
+    fn newton(
+        &mut self,
+        x: &mut [Vector3<f64>],
+        attachments: Option<&Attachments>,
+    ) -> Result<SolveReport, SolverError> {
+        let problem = NewtonProblem {
+            energy: &self.energy,
+            pattern: &self.pattern,
+            free: self.boundary.free(),
+            is_coupled: &self.boundary.coupled_mask(),
+            attachments,
+        };
+        newton::solve(
+            &problem,
+            &self.params,
+            &mut self.linear,
+            x,
+            &mut self.rotations,
+        )
+    }
+
+    /// Stores the report; in strict mode a solve that did not converge is an error.
+    fn finish(&mut self, report: SolveReport) -> Result<(), SolverError> {
         let failed = self.params.strict && !report.converged;
         let (iterations, residual) = (report.iterations, report.residual);
         self.last_report = Some(report);
@@ -196,7 +301,7 @@ impl Simulator {
                 tolerance: self.params.tolerance,
             });
         }
-        Ok(x)
+        Ok(())
     }
 
     /// The report of the last [`Simulator::solve`].

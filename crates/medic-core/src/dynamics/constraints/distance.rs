@@ -12,7 +12,13 @@ pub struct DistanceConstraints {
     pub rest_length: Vec<f64>,
     /// Stiffnesses k_e (N/m).
     pub stiffness: Vec<f64>,
+    /// Unit rest directions (X_i − X_j)/L, used where an edge has collapsed to a point.
+    pub rest_direction: Vec<Vector3<f64>>,
 }
+
+/// An edge shorter than this fraction of its rest length counts as collapsed: its direction is
+/// then taken from the rest state (the energy has a cone point at zero length).
+const COLLAPSED: f64 = 1e-9;
 
 impl DistanceConstraints {
     /// Rest data and stiffnesses for a mesh and a distance modulus `modulus` (Pa): each tet gives
@@ -30,6 +36,11 @@ impl DistanceConstraints {
             }
         }
         let rest_length: Vec<f64> = edges.iter().map(|&[i, j]| (x[i] - x[j]).norm()).collect();
+        let rest_direction = edges
+            .iter()
+            .zip(&rest_length)
+            .map(|(&[i, j], l)| (x[i] - x[j]) / *l)
+            .collect();
         let stiffness = rest_length
             .iter()
             .zip(&volume_share)
@@ -39,6 +50,7 @@ impl DistanceConstraints {
             edges,
             rest_length,
             stiffness,
+            rest_direction,
         }
     }
 
@@ -53,23 +65,32 @@ impl DistanceConstraints {
         0.5 * self.stiffness[e] * self.value(x, e).powi(2)
     }
 
-    /// ∂(½kC²)/∂x_i (N) on the edge's first vertex; the second one gets the negative.
-    pub fn gradient(&self, x: &[Vector3<f64>], e: usize) -> Vector3<f64> {
+    /// The edge's unit direction and length (m) at `x`; a collapsed edge keeps its rest
+    /// direction.
+    fn direction(&self, x: &[Vector3<f64>], e: usize) -> (Vector3<f64>, f64) {
         let [i, j] = self.edges[e];
         let d = x[i] - x[j];
         let length = d.norm();
-        d * (self.stiffness[e] * (length - self.rest_length[e]) / length)
+        if length > COLLAPSED * self.rest_length[e] {
+            (d / length, length)
+        } else {
+            (self.rest_direction[e], length)
+        }
+    }
+
+    /// ∂(½kC²)/∂x_i (N) on the edge's first vertex; the second one gets the negative.
+    pub fn gradient(&self, x: &[Vector3<f64>], e: usize) -> Vector3<f64> {
+        let (n, length) = self.direction(x, e);
+        n * (self.stiffness[e] * (length - self.rest_length[e]))
     }
 
     /// K = ∂²(½kC²)/∂x_i² = k [n nᵀ + (1 − L/l)(I − n nᵀ)] (N/m); the edge's Hessian is
     /// [K, −K; −K, K]. With `projected`, the transverse factor is clamped at 0 (a compressed
     /// edge), which is exactly the projection of the edge Hessian onto the PSD cone.
     pub fn hessian_block(&self, x: &[Vector3<f64>], e: usize, projected: bool) -> Matrix3<f64> {
-        let [i, j] = self.edges[e];
-        let d = x[i] - x[j];
-        let length = d.norm();
-        let n = d / length;
+        let (n, length) = self.direction(x, e);
         let nn = n * n.transpose();
+        let length = length.max(COLLAPSED * self.rest_length[e]);
         let mut transverse = 1.0 - self.rest_length[e] / length;
         if projected {
             transverse = transverse.max(0.0);

@@ -1,8 +1,10 @@
 //! Constraint families of the elastic energy, one per file (DESIGN.md §3). Each stores its rest
 //! data and stiffness k (N/m, compliance α = 1/k) and gives its value C, energy ½kC² and the
 //! analytic gradient.
+mod attachment;
 mod distance;
 mod shape_matching;
 
+pub use attachment::{Attachment, Attachments};
 pub use distance::DistanceConstraints;
 pub use shape_matching::ShapeMatchingConstraints;

@@ -1,0 +1,315 @@
+//! A supernodal sparse Cholesky L Lᵀ = P A Pᵀ (faer, AMD ordering, supernodal structure forced)
+//! whose factor — structure and values — is exposed for selected inversion (DESIGN.md §3 "Many
+//! candidate faces"). The numeric factorization and the solves run sequentially inside, so the
+//! factor is bit-for-bit the same whatever the rayon pool; callers parallelise around it.
+use std::sync::Arc;
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    SymbolicCholeskyRaw, SymmetricOrdering,
+};
+use faer::sparse::linalg::SupernodalThreshold;
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, MatMut, Par, Side};
+
+use crate::dynamics::SolverError;
+
+/// The symbolic analysis of a symmetric pattern: fill-reducing permutation (AMD) and the
+/// supernodal structure of its Cholesky factor. Built once per pattern, shared by every numeric
+/// factorization of matrices with that pattern.
+#[derive(Debug, Clone)]
+pub struct SupernodalSymbolic {
+    inner: Arc<SymbolicCholesky<usize>>,
+    /// Supernode of every (permuted) column.
+    column_supernode: Vec<usize>,
+}
+
+/// The supernodal structure of L: supernode s owns the permuted columns `begin(s)..end(s)` and
+/// stores a dense column-major block of `(end − begin + pattern.len()) × (end − begin)` values:
+/// the diagonal block (lower triangle meaningful) over the off-diagonal rows `pattern(s)`.
+#[derive(Debug, Clone, Copy)]
+pub struct SupernodeLayout<'a> {
+    symbolic: &'a faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky<usize>,
+    column_supernode: &'a [usize],
+}
+
+impl SupernodeLayout<'_> {
+    /// Number of supernodes.
+    pub fn len(&self) -> usize {
+        self.symbolic.n_supernodes()
+    }
+
+    /// Whether there is no supernode (a 0 × 0 matrix).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// First permuted column of supernode `s`.
+    pub fn begin(&self, s: usize) -> usize {
+        self.symbolic.supernode_begin()[s]
+    }
+
+    /// One past the last permuted column of supernode `s`.
+    pub fn end(&self, s: usize) -> usize {
+        self.symbolic.supernode_end()[s]
+    }
+
+    /// Permuted row indices of supernode `s` below its diagonal block, sorted.
+    pub fn pattern(&self, s: usize) -> &[usize] {
+        self.symbolic.supernode(s).pattern()
+    }
+
+    /// Where supernode `s`'s values start in the value array.
+    pub fn value_offset(&self, s: usize) -> usize {
+        self.symbolic.col_ptr_for_val()[s]
+    }
+
+    /// Number of values of the whole factor.
+    pub fn n_values(&self) -> usize {
+        self.symbolic.len_val()
+    }
+
+    /// The supernode owning permuted column `c`.
+    pub fn supernode_of(&self, c: usize) -> usize {
+        self.column_supernode[c]
+    }
+}
+
+impl SupernodalSymbolic {
+    /// Analyses the lower triangle `pattern` (compressed columns, square).
+    ///
+    /// # Errors
+    /// [`SolverError::InvalidInput`] when faer's symbolic analysis fails (e.g. out of memory).
+    pub fn new(pattern: SymbolicSparseColMatRef<'_, usize>) -> Result<Self, SolverError> {
+        // faer picks the supernodal structure when flops / nnz(L) exceeds the threshold times a
+        // positive factor; FORCE_SUPERNODAL (0) still leaves tiny matrices (0 flops) simplicial,
+        // a negative threshold does not.
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: SupernodalThreshold(-1.0),
+            ..Default::default()
+        };
+        let inner =
+            factorize_symbolic_cholesky(pattern, Side::Lower, SymmetricOrdering::Amd, params)
+                .map_err(|e| {
+                    SolverError::InvalidInput(format!("supernodal symbolic analysis: {e:?}"))
+                })?;
+        let SymbolicCholeskyRaw::Supernodal(raw) = inner.raw() else {
+            return Err(SolverError::InvalidInput(
+                "symbolic analysis did not produce a supernodal structure".into(),
+            ));
+        };
+        let mut column_supernode = vec![0; raw.nrows()];
+        for s in 0..raw.n_supernodes() {
+            column_supernode[raw.supernode_begin()[s]..raw.supernode_end()[s]].fill(s);
+        }
+        Ok(Self {
+            inner: Arc::new(inner),
+            column_supernode,
+        })
+    }
+
+    /// Matrix dimension.
+    pub fn n(&self) -> usize {
+        self.inner.nrows()
+    }
+
+    /// The supernodal layout of L.
+    pub fn layout(&self) -> SupernodeLayout<'_> {
+        let SymbolicCholeskyRaw::Supernodal(symbolic) = self.inner.raw() else {
+            unreachable!("checked supernodal at construction")
+        };
+        SupernodeLayout {
+            symbolic,
+            column_supernode: &self.column_supernode,
+        }
+    }
+
+    /// The fill-reducing permutation as (forward, inverse): permuted index i holds original
+    /// index `forward[i]`, original index j sits at permuted index `inverse[j]`, so that the
+    /// factored matrix is Ã(i, k) = A(forward\[i\], forward\[k\]).
+    pub fn permutation(&self) -> (Vec<usize>, Vec<usize>) {
+        match self.inner.perm() {
+            Some(perm) => {
+                let (forward, inverse) = perm.arrays();
+                (forward.to_vec(), inverse.to_vec())
+            }
+            None => ((0..self.n()).collect(), (0..self.n()).collect()),
+        }
+    }
+
+    /// Number of stored values of L (the supernodal blocks, explicit zeros included).
+    pub fn n_values(&self) -> usize {
+        self.inner.len_val()
+    }
+}
+
+/// The numeric factor L of one matrix, on a [`SupernodalSymbolic`].
+#[derive(Debug, Clone)]
+pub struct SupernodalCholesky {
+    symbolic: SupernodalSymbolic,
+    values: Vec<f64>,
+}
+
+impl SupernodalCholesky {
+    /// Factors `matrix` (lower triangle, the pattern `symbolic` was built from), sequentially.
+    ///
+    /// # Errors
+    /// [`SolverError::NotPositiveDefinite`] when a pivot is not positive;
+    /// [`SolverError::InvalidInput`] when `matrix` does not have the analysed dimension.
+    pub fn new(
+        symbolic: &SupernodalSymbolic,
+        matrix: SparseColMatRef<'_, usize, f64>,
+    ) -> Result<Self, SolverError> {
+        if matrix.nrows() != symbolic.n() || matrix.ncols() != symbolic.n() {
+            return Err(SolverError::InvalidInput(format!(
+                "matrix is {} x {}, the symbolic analysis is for {}",
+                matrix.nrows(),
+                matrix.ncols(),
+                symbolic.n()
+            )));
+        }
+        let inner = &symbolic.inner;
+        let mut values = vec![0.0; inner.len_val()];
+        let params = Default::default();
+        let mut buffer =
+            MemBuffer::new(inner.factorize_numeric_llt_scratch::<f64>(Par::Seq, params));
+        inner
+            .factorize_numeric_llt(
+                &mut values,
+                matrix,
+                Side::Lower,
+                LltRegularization::default(),
+                Par::Seq,
+                MemStack::new(&mut buffer),
+                params,
+            )
+            .map_err(|e| {
+                SolverError::NotPositiveDefinite(format!("supernodal Cholesky failed: {e:?}"))
+            })?;
+        Ok(Self {
+            symbolic: symbolic.clone(),
+            values,
+        })
+    }
+
+    /// The symbolic analysis.
+    pub fn symbolic(&self) -> &SupernodalSymbolic {
+        &self.symbolic
+    }
+
+    /// The values of L in the layout of [`SupernodalSymbolic::layout`].
+    pub fn values(&self) -> &[f64] {
+        &self.values
+    }
+
+    /// Overwrites the columns of `rhs` (n × k, column-major, original ordering) with A⁻¹ rhs.
+    pub fn solve_in_place(&self, rhs: &mut [f64]) {
+        let n = self.symbolic.n();
+        if n == 0 {
+            return;
+        }
+        let k = rhs.len() / n;
+        let inner = &self.symbolic.inner;
+        let mut buffer = MemBuffer::new(inner.solve_in_place_scratch::<f64>(k, Par::Seq));
+        LltRef::new(inner, &self.values).solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(rhs, n, k),
+            Par::Seq,
+            MemStack::new(&mut buffer),
+        );
+    }
+}
+
+#[cfg(test)]
+pub(super) mod tests {
+    use super::*;
+    use faer::sparse::{SparseColMat, Triplet};
+
+    /// A sparse SPD matrix (lower triangle): a weighted Laplacian of an nx × ny × nz grid
+    /// (axis and one diagonal links, pseudo-random weights) plus a small shift.
+    pub(crate) fn grid_matrix(nx: usize, ny: usize, nz: usize) -> SparseColMat<usize, f64> {
+        let n = nx * ny * nz;
+        let mut seed = 12345u64;
+        let mut random = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut triplets = Vec::new();
+        let mut diagonal = vec![0.1; n];
+        let id = |i: usize, j: usize, k: usize| (i * ny + j) * nz + k;
+        for i in 0..nx {
+            for j in 0..ny {
+                for k in 0..nz {
+                    let a = id(i, j, k);
+                    let neighbours = [
+                        (i + 1 < nx).then(|| id(i + 1, j, k)),
+                        (j + 1 < ny).then(|| id(i, j + 1, k)),
+                        (k + 1 < nz).then(|| id(i, j, k + 1)),
+                        (i + 1 < nx && j + 1 < ny && k + 1 < nz).then(|| id(i + 1, j + 1, k + 1)),
+                    ];
+                    for b in neighbours.into_iter().flatten() {
+                        let w = 0.5 + random();
+                        triplets.push(Triplet::new(b, a, -w));
+                        diagonal[a] += w;
+                        diagonal[b] += w;
+                    }
+                }
+            }
+        }
+        for (i, d) in diagonal.into_iter().enumerate() {
+            triplets.push(Triplet::new(i, i, d));
+        }
+        SparseColMat::try_new_from_triplets(n, n, &triplets).unwrap()
+    }
+
+    /// Dense symmetric matrix from a lower triangle.
+    pub(crate) fn dense(a: &SparseColMat<usize, f64>) -> nalgebra::DMatrix<f64> {
+        let n = a.nrows();
+        let mut m = nalgebra::DMatrix::zeros(n, n);
+        for c in 0..n {
+            for (r, &v) in a.row_idx_of_col(c).zip(a.val_of_col(c)) {
+                m[(r, c)] = v;
+                m[(c, r)] = v;
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn solve_matches_dense() {
+        let a = grid_matrix(7, 9, 1);
+        let symbolic = SupernodalSymbolic::new(a.symbolic()).unwrap();
+        let factor = SupernodalCholesky::new(&symbolic, a.as_ref()).unwrap();
+        let n = a.nrows();
+        let b: Vec<f64> = (0..2 * n).map(|i| ((i * 7) % 11) as f64 - 5.0).collect();
+        let mut x = b.clone();
+        factor.solve_in_place(&mut x);
+        let m = dense(&a);
+        for k in 0..2 {
+            let xk = nalgebra::DVector::from_column_slice(&x[k * n..(k + 1) * n]);
+            let bk = nalgebra::DVector::from_column_slice(&b[k * n..(k + 1) * n]);
+            assert!((&m * xk - &bk).norm() <= 1e-12 * bk.norm());
+        }
+        let (forward, inverse) = symbolic.permutation();
+        assert!((0..n).all(|i| inverse[forward[i]] == i));
+        let layout = symbolic.layout();
+        assert_eq!(layout.end(layout.len() - 1), n);
+    }
+
+    #[test]
+    fn indefinite_matrix_is_reported() {
+        let mut a = grid_matrix(4, 4, 2);
+        let n = a.nrows();
+        // Make the last diagonal entry negative.
+        let c = n - 1;
+        let k = a.symbolic().col_ptr()[c];
+        a.val_mut()[k] = -1.0;
+        let symbolic = SupernodalSymbolic::new(a.symbolic()).unwrap();
+        let err = SupernodalCholesky::new(&symbolic, a.as_ref()).unwrap_err();
+        assert!(matches!(err, SolverError::NotPositiveDefinite(_)));
+    }
+}

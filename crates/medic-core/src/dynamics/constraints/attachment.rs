@@ -1,0 +1,103 @@
+//! Soft point attachments: a material point s(x) = Σ_i b_i x_{v_i} on a surface triangle pulled
+//! toward a fixed target q with stiffness k, E = ½ k |s(x) − q|² (the Chamfer terms of the
+//! registration, DESIGN.md §4, with their correspondences held).
+use nalgebra::{Matrix3, Vector3};
+
+/// One attachment: triangle vertices, barycentric weights, target (m) and stiffness (N/m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Attachment {
+    /// The triangle's vertices.
+    pub vertices: [usize; 3],
+    /// Barycentric weights of the material point (sum to 1).
+    pub barycentric: [f64; 3],
+    /// Where the point is pulled (m).
+    pub target: Vector3<f64>,
+    /// k (N/m).
+    pub stiffness: f64,
+}
+
+impl Attachment {
+    /// s(x) − q (m).
+    pub fn offset(&self, x: &[Vector3<f64>]) -> Vector3<f64> {
+        let point: Vector3<f64> = self
+            .vertices
+            .iter()
+            .zip(&self.barycentric)
+            .map(|(&v, &b)| x[v] * b)
+            .sum();
+        point - self.target
+    }
+
+    /// ½ k |s(x) − q|² (J).
+    pub fn energy(&self, x: &[Vector3<f64>]) -> f64 {
+        0.5 * self.stiffness * self.offset(x).norm_squared()
+    }
+
+    /// ∂E/∂x_{v_i} = k b_i (s − q) for local vertex i (N).
+    pub fn gradient(&self, x: &[Vector3<f64>], local: usize) -> Vector3<f64> {
+        self.offset(x) * (self.stiffness * self.barycentric[local])
+    }
+
+    /// ∂²E/∂x_{v_i}∂x_{v_j} = k b_i b_j I (N/m), constant and positive semi-definite.
+    pub fn hessian_block(&self, i: usize, j: usize) -> Matrix3<f64> {
+        Matrix3::identity() * (self.stiffness * self.barycentric[i] * self.barycentric[j])
+    }
+}
+
+/// The attachment family: a list of terms.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Attachments {
+    /// The terms.
+    pub terms: Vec<Attachment>,
+}
+
+impl Attachments {
+    /// Σ ½ k |s − q|² (J), summed in order.
+    pub fn energy(&self, x: &[Vector3<f64>]) -> f64 {
+        self.terms.iter().map(|a| a.energy(x)).sum()
+    }
+
+    /// Adds ∂E/∂x to `gradient` (one row per vertex, N).
+    pub fn add_gradient(&self, x: &[Vector3<f64>], gradient: &mut [Vector3<f64>]) {
+        for term in &self.terms {
+            for (local, &v) in term.vertices.iter().enumerate() {
+                gradient[v] += term.gradient(x, local);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gradient_and_hessian_match_central_differences() {
+        let x = vec![
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(0.01, 0.001, 0.0),
+            Vector3::new(0.002, 0.012, 0.001),
+        ];
+        let term = Attachment {
+            vertices: [0, 1, 2],
+            barycentric: [0.2, 0.5, 0.3],
+            target: Vector3::new(0.004, 0.003, 0.002),
+            stiffness: 40.0,
+        };
+        let h = 1e-7;
+        for v in 0..3 {
+            for k in 0..3 {
+                let (mut plus, mut minus) = (x.clone(), x.clone());
+                plus[v][k] += h;
+                minus[v][k] -= h;
+                let numeric = (term.energy(&plus) - term.energy(&minus)) / (2.0 * h);
+                assert!((numeric - term.gradient(&x, v)[k]).abs() <= 1e-9);
+                for u in 0..3 {
+                    let dg = (term.gradient(&plus, u) - term.gradient(&minus, u)) / (2.0 * h);
+                    let column = term.hessian_block(u, v).column(k).into_owned();
+                    assert!((dg - column).norm() <= 1e-6);
+                }
+            }
+        }
+    }
+}
