@@ -204,6 +204,17 @@ type HessianArrays<'py> = (
     usize,
 );
 
+/// "exact" or "projected".
+fn parse_curvature(name: &str) -> PyResult<Curvature> {
+    match name {
+        "exact" => Ok(Curvature::Exact),
+        "projected" => Ok(Curvature::Projected),
+        other => Err(PARAMETER_ERROR.err(format!(
+            "curvature must be \"exact\" or \"projected\", got {other:?}"
+        ))),
+    }
+}
+
 /// What the last `Simulator.jacobian` did.
 #[pyclass(name = "JacobianReport", module = "medic", frozen)]
 pub struct PyJacobianReport {
@@ -443,16 +454,21 @@ impl PySimulator {
 
     /// dx/dp (N, 3, 3) at `x` with the boundary conditions for `p` imposed: `[v, k, a]` =
     /// dx_{v,k}/dp_a, by implicit differentiation with the exact Hessian; coupled rows I, fixed 0.
+    /// `curvature="projected"` uses the per-element PSD-projected Hessian instead: the loop's
+    /// fall-back at a registered state whose exact Hessian is not positive definite.
+    #[pyo3(signature = (x, p, *, curvature = "exact"))]
     fn jacobian<'py>(
         &mut self,
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
         p: &Bound<'py, PyAny>,
+        curvature: &str,
     ) -> PyResult<Bound<'py, PyAny>> {
+        let curvature = parse_curvature(curvature)?;
         let x = arrays::points(x, "x", Arg::Parameter)?;
         let p = arrays::point(p, "p", Arg::Parameter)?;
         let sim = &mut self.inner;
-        let jacobian = detached(py, || sim.jacobian(&x, &p))?;
+        let jacobian = detached(py, || sim.jacobian_with(&x, &p, curvature))?;
         blocks_to_py(py, &jacobian)
     }
 
@@ -476,15 +492,7 @@ impl PySimulator {
         p: &Bound<'py, PyAny>,
         curvature: &str,
     ) -> PyResult<HessianArrays<'py>> {
-        let curvature = match curvature {
-            "exact" => Curvature::Exact,
-            "projected" => Curvature::Projected,
-            other => {
-                return Err(PARAMETER_ERROR.err(format!(
-                    "curvature must be \"exact\" or \"projected\", got {other:?}"
-                )))
-            }
-        };
+        let curvature = parse_curvature(curvature)?;
         let x = arrays::points(x, "x", Arg::Parameter)?;
         let p = arrays::point(p, "p", Arg::Parameter)?;
         let sim = &self.inner;

@@ -85,10 +85,13 @@ impl HessianMatrix {
             })
             .collect();
         let mut values = values;
-        for term in attachments.iter().flat_map(|a| &a.terms) {
-            for (i, &a) in term.vertices.iter().enumerate() {
-                for (j, &b) in term.vertices.iter().enumerate() {
-                    pattern.add_block(&mut values, a, b, &term.hessian_block(i, j));
+        for (vertices, weights) in attachments
+            .map(Attachments::hessian_weights)
+            .unwrap_or_default()
+        {
+            for (i, &a) in vertices.iter().enumerate() {
+                for (j, &b) in vertices.iter().enumerate() {
+                    pattern.add_block(&mut values, a, b, &(Matrix3::identity() * weights[i][j]));
                 }
             }
         }

@@ -322,6 +322,21 @@ impl Simulator {
         x: &[Vector3<f64>],
         p: &Vector3<f64>,
     ) -> Result<Vec<Matrix3<f64>>, SolverError> {
+        self.jacobian_with(x, p, Curvature::Exact)
+    }
+
+    /// [`Simulator::jacobian`] from the chosen Hessian: `Curvature::Projected` is the loop's
+    /// documented fall-back at a registered state whose exact Hessian is not positive definite
+    /// (DESIGN.md §3) — an approximation of dx/dp, not its value.
+    ///
+    /// # Errors
+    /// As [`Simulator::jacobian`].
+    pub fn jacobian_with(
+        &mut self,
+        x: &[Vector3<f64>],
+        p: &Vector3<f64>,
+        curvature: Curvature,
+    ) -> Result<Vec<Matrix3<f64>>, SolverError> {
         if self.boundary.coupled().is_empty() {
             return Err(SolverError::InvalidInput(
                 "nothing is coupled: call couple() before jacobian()".into(),
@@ -335,7 +350,7 @@ impl Simulator {
             &x,
             &rotations,
             &self.boundary.coupled_mask(),
-            Curvature::Exact,
+            curvature,
         );
         let mut columns = jacobian_rhs(&matrix);
         let guess = self

@@ -58,8 +58,9 @@ impl PointCloudObservation {
             .into_iter()
             .filter(|p| p.iter().all(|c| c.is_finite()))
             .collect();
+        let dropped = total - points.len();
         Ok(Self {
-            dropped: total - points.len(),
+            dropped,
             points,
             visible,
             weight,

@@ -57,6 +57,27 @@ impl Attachments {
         self.terms.iter().map(|a| a.energy(x)).sum()
     }
 
+    /// The Hessian grouped by triangle: for each distinct vertex triple, w_ij = Σ k b_i b_j
+    /// (N/m) over its terms, so block (i, j) of the Hessian is w_ij I. Sorted by triple.
+    pub fn hessian_weights(&self) -> Vec<([usize; 3], [[f64; 3]; 3])> {
+        let mut order: Vec<usize> = (0..self.terms.len()).collect();
+        order.sort_by_key(|&t| self.terms[t].vertices);
+        let mut grouped: Vec<([usize; 3], [[f64; 3]; 3])> = Vec::new();
+        for t in order {
+            let term = &self.terms[t];
+            if grouped.last().is_none_or(|(v, _)| *v != term.vertices) {
+                grouped.push((term.vertices, [[0.0; 3]; 3]));
+            }
+            let weights = &mut grouped.last_mut().expect("pushed above").1;
+            for (i, row) in weights.iter_mut().enumerate() {
+                for (j, w) in row.iter_mut().enumerate() {
+                    *w += term.stiffness * term.barycentric[i] * term.barycentric[j];
+                }
+            }
+        }
+        grouped
+    }
+
     /// Adds ∂E/∂x to `gradient` (one row per vertex, N).
     pub fn add_gradient(&self, x: &[Vector3<f64>], gradient: &mut [Vector3<f64>]) {
         for term in &self.terms {
@@ -70,6 +91,33 @@ impl Attachments {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grouped_weights_sum_the_terms_blocks() {
+        let term = |vertices, barycentric: [f64; 3], stiffness| Attachment {
+            vertices,
+            barycentric,
+            target: Vector3::zeros(),
+            stiffness,
+        };
+        let attachments = Attachments {
+            terms: vec![
+                term([4, 1, 2], [0.2, 0.5, 0.3], 3.0),
+                term([0, 1, 2], [0.6, 0.2, 0.2], 5.0),
+                term([4, 1, 2], [0.1, 0.1, 0.8], 2.0),
+            ],
+        };
+        let grouped = attachments.hessian_weights();
+        assert_eq!(grouped.len(), 2);
+        assert_eq!(grouped[1].0, [4, 1, 2]);
+        for i in 0..3 {
+            for j in 0..3 {
+                let expected = attachments.terms[0].hessian_block(i, j)[(0, 0)]
+                    + attachments.terms[2].hessian_block(i, j)[(0, 0)];
+                assert!((grouped[1].1[i][j] - expected).abs() <= 1e-15);
+            }
+        }
+    }
 
     #[test]
     fn gradient_and_hessian_match_central_differences() {
