@@ -36,3 +36,5 @@ bench: $(BIN)/maturin
 	$(BIN)/python benchmarks/solver_convergence.py
 	$(BIN)/python benchmarks/jacobian.py
 	$(BIN)/python benchmarks/raycast.py
+	$(BIN)/python benchmarks/aps.py
+	$(BIN)/python benchmarks/registration.py
