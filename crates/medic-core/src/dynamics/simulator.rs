@@ -418,20 +418,8 @@ impl Simulator {
         &self,
         x: &[Vector3<f64>],
     ) -> Result<AttachmentJacobian, SolverError> {
-        self.check_state(x)?;
-        let mut x = x.to_vec();
-        self.boundary.apply_fixed(&mut x, self.mesh.vertices());
-        let rotations = self.rotations_at(&x);
-        let nothing = vec![false; x.len()];
-        let matrix = HessianMatrix::assemble(
-            &self.pattern,
-            &self.energy,
-            &x,
-            &rotations,
-            &nothing,
-            Curvature::Exact,
-        );
-        AttachmentJacobian::new(&self.pattern, &matrix)
+        let (pattern, matrix) = self.attachment_hessian(x)?;
+        AttachmentJacobian::new(pattern, &matrix)
     }
 
     /// H₀ assembled but not factored: the exact Hessian at `x` (fixed vertices put at rest)
