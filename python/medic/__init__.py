@@ -4,6 +4,7 @@ The tissue model lives in the Rust core (``medic._core``); this package re-expor
 the Python-side pieces (mesh generators and I/O in :mod:`medic.mesh`, the CLI).
 """
 
+import medic.perception as perception
 from medic import mesh, report
 from medic._core import (
     AttachmentJacobian,
@@ -40,6 +41,7 @@ from medic._core import (
     select_assistance_position,
     visible_faces,
 )
+from medic.reconstruction import reconstruct
 
 __all__ = [
     "AttachmentJacobian",
@@ -73,7 +75,9 @@ __all__ = [
     "TetMesh",
     "__version__",
     "mesh",
+    "perception",
     "raycast",
+    "reconstruct",
     "report",
     "select_assistance_position",
     "visible_faces",
