@@ -38,3 +38,4 @@ bench: $(BIN)/maturin
 	$(BIN)/python benchmarks/raycast.py
 	$(BIN)/python benchmarks/aps.py
 	$(BIN)/python benchmarks/registration.py
+	$(BIN)/python benchmarks/perception.py
