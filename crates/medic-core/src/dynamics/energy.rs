@@ -178,7 +178,10 @@ mod tests {
                 scale = scale.max(analytic[v][k].abs());
             }
         }
-        println!("gradient vs central differences: relative error {:e}", error / scale);
+        println!(
+            "gradient vs central differences: relative error {:e}",
+            error / scale
+        );
         assert!(
             error / scale <= 1e-6,
             "relative gradient error {:e}",

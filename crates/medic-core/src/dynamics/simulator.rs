@@ -343,15 +343,7 @@ impl Simulator {
             ));
         }
         let x = self.constrained(x, p)?;
-        let rotations = self.rotations_at(&x);
-        let matrix = HessianMatrix::assemble(
-            &self.pattern,
-            &self.energy,
-            &x,
-            &rotations,
-            &self.boundary.coupled_mask(),
-            curvature,
-        );
+        let matrix = self.assemble(&x, curvature);
         let mut columns = jacobian_rhs(&matrix);
         let guess = self
             .last_jacobian
@@ -391,16 +383,20 @@ impl Simulator {
         curvature: Curvature,
     ) -> Result<(&HessianPattern, HessianMatrix), SolverError> {
         let x = self.constrained(x, p)?;
-        let rotations = self.rotations_at(&x);
-        let matrix = HessianMatrix::assemble(
+        Ok((&self.pattern, self.assemble(&x, curvature)))
+    }
+
+    /// The Hessian at `x` (conditions already imposed) with the current coupling prescribed.
+    fn assemble(&self, x: &[Vector3<f64>], curvature: Curvature) -> HessianMatrix {
+        let rotations = self.rotations_at(x);
+        HessianMatrix::assemble(
             &self.pattern,
             &self.energy,
-            &x,
+            x,
             &rotations,
             &self.boundary.coupled_mask(),
             curvature,
-        );
-        Ok((&self.pattern, matrix))
+        )
     }
 
     /// What the last [`Simulator::jacobian`] did (CG iterations, fresh factorization).
