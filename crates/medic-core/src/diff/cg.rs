@@ -48,7 +48,7 @@ pub fn pcg(
     };
     let mut active: Vec<usize> = (0..k).filter(|&c| relative(&r, c) > tolerance).collect();
     let mut z = gather(&r, &active, n);
-    preconditioner.solve_in_place(&mut z, n);
+    preconditioner.solve_in_place(&mut z);
     let mut p = z.clone();
     let mut rz: Vec<f64> = active
         .iter()
@@ -85,7 +85,7 @@ pub fn pcg(
             .collect();
         let next: Vec<usize> = still.iter().map(|&a| active[a]).collect();
         let mut z_next = gather(&r, &next, n);
-        preconditioner.solve_in_place(&mut z_next, n);
+        preconditioner.solve_in_place(&mut z_next);
         let mut p_next = vec![0.0; z_next.len()];
         let mut rz_next = Vec::with_capacity(next.len());
         for (b_index, &a) in still.iter().enumerate() {

@@ -1,15 +1,13 @@
 //! A numeric sparse Cholesky of an assembled Hessian, reusing the pattern's symbolic analysis.
-use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::Llt;
-use faer::{MatMut, Side};
-
-use super::{HessianMatrix, HessianPattern};
+//! It runs sequentially: on this project's 2-core machines faer's parallel supernodal
+//! factorization was slower at the model sizes used (6.7 vs 11.9 ms at 3.4k DOFs).
+use super::{HessianMatrix, HessianPattern, SupernodalCholesky};
 use crate::dynamics::SolverError;
 
 /// L Lᵀ = H̃ for one assembled matrix.
 #[derive(Debug, Clone)]
 pub struct Factorization {
-    llt: Llt<usize, f64>,
+    cholesky: SupernodalCholesky,
 }
 
 impl Factorization {
@@ -18,19 +16,13 @@ impl Factorization {
     /// # Errors
     /// [`SolverError::NotPositiveDefinite`] when the Cholesky breaks down.
     pub fn new(pattern: &HessianPattern, matrix: &HessianMatrix) -> Result<Self, SolverError> {
-        let llt = Llt::try_new_with_symbolic(
-            pattern.symbolic_llt().clone(),
-            matrix.as_faer(pattern),
-            Side::Lower,
-        )
-        .map_err(|e| SolverError::NotPositiveDefinite(format!("sparse Cholesky failed: {e}")))?;
-        Ok(Self { llt })
+        let cholesky =
+            SupernodalCholesky::new(pattern.symbolic_cholesky(), matrix.as_faer(pattern))?;
+        Ok(Self { cholesky })
     }
 
     /// Overwrites the columns of `rhs` (n × k, column-major) with H̃⁻¹ rhs.
-    pub fn solve_in_place(&self, rhs: &mut [f64], n: usize) {
-        let k = rhs.len() / n;
-        let view = MatMut::from_column_major_slice_mut(rhs, n, k);
-        self.llt.solve_in_place(view);
+    pub fn solve_in_place(&self, rhs: &mut [f64]) {
+        self.cholesky.solve_in_place(rhs);
     }
 }

@@ -53,8 +53,8 @@ impl AttachmentJacobian {
     }
 
     /// H₀⁻¹ rhs for the k columns of `rhs` (n × k, column-major), in place.
-    pub fn solve_in_place(&self, pattern: &HessianPattern, rhs: &mut [f64]) {
-        self.factor.solve_in_place(rhs, pattern.n_dofs());
+    pub fn solve_in_place(&self, rhs: &mut [f64]) {
+        self.factor.solve_in_place(rhs);
     }
 
     /// J_d (one 3×3 block per vertex) when `vertices` are coupled rigidly to the end effector,
@@ -89,7 +89,7 @@ impl AttachmentJacobian {
         {
             y[j * n + b] = 1.0;
         }
-        self.solve_in_place(pattern, &mut y);
+        self.solve_in_place(&mut y);
         let dofs: Vec<usize> = blocks
             .iter()
             .flat_map(|&b| (0..3).map(move |k| 3 * b + k))

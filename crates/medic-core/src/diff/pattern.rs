@@ -1,11 +1,10 @@
 //! The sparsity pattern of the Hessian over the non-fixed vertices (3 DOFs each, lower triangle,
 //! compressed columns) and its symbolic Cholesky, built once per mesh and attachment; coupled
 //! vertices keep their rows (set to identity at assembly) so every coupling reuses it.
-use faer::sparse::linalg::solvers::SymbolicLlt;
 use faer::sparse::SymbolicSparseColMat;
-use faer::Side;
 use nalgebra::Matrix3;
 
+use super::SupernodalSymbolic;
 use crate::dynamics::SolverError;
 use crate::mesh::TetMesh;
 
@@ -21,7 +20,7 @@ pub(super) const EDGE_ENTRIES: usize = 18;
 pub struct HessianPattern {
     vertex_block: Vec<Option<usize>>,
     symbolic: SymbolicSparseColMat<usize>,
-    llt: SymbolicLlt<usize>,
+    cholesky: SupernodalSymbolic,
     /// Assembly by gathering, so that it runs in parallel and sums in a fixed order: value
     /// slot s is the sum of the element contributions `gather_src[gather_ptr[s]..gather_ptr[s + 1]]`,
     /// indices into a flat buffer of [`TET_ENTRIES`] entries per tet (entry (r, c) of block
@@ -82,12 +81,11 @@ impl HessianPattern {
         }
         let (full_row_ptr, full_col, full_slot) = both_triangles_by_rows(n, &col_ptr, &row_idx);
         let symbolic = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
-        let llt = SymbolicLlt::try_new(symbolic.as_ref(), Side::Lower)
-            .map_err(|e| SolverError::InvalidInput(format!("symbolic factorization: {e:?}")))?;
+        let cholesky = SupernodalSymbolic::new(symbolic.as_ref())?;
         let mut pattern = Self {
             vertex_block,
             symbolic,
-            llt,
+            cholesky,
             gather_ptr: Vec::new(),
             gather_src: Vec::new(),
             full_row_ptr,
@@ -152,9 +150,9 @@ impl HessianPattern {
         &self.symbolic
     }
 
-    /// The symbolic Cholesky (reference counted, cheap to clone).
-    pub fn symbolic_llt(&self) -> &SymbolicLlt<usize> {
-        &self.llt
+    /// The symbolic supernodal Cholesky (AMD ordering), reused by every factorization.
+    pub fn symbolic_cholesky(&self) -> &SupernodalSymbolic {
+        &self.cholesky
     }
 
     /// Number of stored (lower-triangle) entries.

@@ -68,7 +68,6 @@ impl ReusingSolver {
         tolerance: f64,
     ) -> Result<LinearSolveReport, SolverError> {
         let start = Instant::now();
-        let n = pattern.n_dofs();
         let mut report = LinearSolveReport::default();
         if let (Some(factor), false) = (&self.factor, self.refactor_next) {
             let mut solution = guess.map_or_else(|| vec![0.0; rhs.len()], <[f64]>::to_vec);
@@ -92,7 +91,7 @@ impl ReusingSolver {
         let factor_start = Instant::now();
         let factor = Factorization::new(pattern, matrix)?;
         report.factorization_seconds = factor_start.elapsed().as_secs_f64();
-        factor.solve_in_place(rhs, n);
+        factor.solve_in_place(rhs);
         self.factor = Some(factor);
         self.refactor_next = false;
         report.factorized = true;
