@@ -1,7 +1,7 @@
 //! Soft point attachments: a material point s(x) = Σ_i b_i x_{v_i} on a surface triangle pulled
 //! toward a fixed target q with stiffness k, E = ½ k |s(x) − q|² (the Chamfer terms of the
 //! registration, DESIGN.md §4, with their correspondences held).
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 
 /// One attachment: triangle vertices, barycentric weights, target (m) and stiffness (N/m).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,10 +38,6 @@ impl Attachment {
         self.offset(x) * (self.stiffness * self.barycentric[local])
     }
 
-    /// ∂²E/∂x_{v_i}∂x_{v_j} = k b_i b_j I (N/m), constant and positive semi-definite.
-    pub fn hessian_block(&self, i: usize, j: usize) -> Matrix3<f64> {
-        Matrix3::identity() * (self.stiffness * self.barycentric[i] * self.barycentric[j])
-    }
 }
 
 /// The attachment family: a list of terms.
@@ -58,7 +54,8 @@ impl Attachments {
     }
 
     /// The Hessian grouped by triangle: for each distinct vertex triple, w_ij = Σ k b_i b_j
-    /// (N/m) over its terms, so block (i, j) of the Hessian is w_ij I. Sorted by triple.
+    /// (N/m) over its terms, so block (i, j) of the (constant, positive semi-definite) Hessian
+    /// is w_ij I. Sorted by triple.
     pub fn hessian_weights(&self) -> Vec<([usize; 3], [[f64; 3]; 3])> {
         let mut order: Vec<usize> = (0..self.terms.len()).collect();
         order.sort_by_key(|&t| self.terms[t].vertices);
@@ -112,8 +109,8 @@ mod tests {
         assert_eq!(grouped[1].0, [4, 1, 2]);
         for i in 0..3 {
             for j in 0..3 {
-                let expected = attachments.terms[0].hessian_block(i, j)[(0, 0)]
-                    + attachments.terms[2].hessian_block(i, j)[(0, 0)];
+                let block = |t: &Attachment| t.stiffness * t.barycentric[i] * t.barycentric[j];
+                let expected = block(&attachments.terms[0]) + block(&attachments.terms[2]);
                 assert!((grouped[1].1[i][j] - expected).abs() <= 1e-15);
             }
         }
@@ -132,6 +129,7 @@ mod tests {
             target: Vector3::new(0.004, 0.003, 0.002),
             stiffness: 40.0,
         };
+        let weights = Attachments { terms: vec![term] }.hessian_weights()[0].1;
         let h = 1e-7;
         for v in 0..3 {
             for k in 0..3 {
@@ -142,7 +140,8 @@ mod tests {
                 assert!((numeric - term.gradient(&x, v)[k]).abs() <= 1e-9);
                 for u in 0..3 {
                     let dg = (term.gradient(&plus, u) - term.gradient(&minus, u)) / (2.0 * h);
-                    let column = term.hessian_block(u, v).column(k).into_owned();
+                    let mut column = Vector3::zeros();
+                    column[k] = weights[u][v];
                     assert!((dg - column).norm() <= 1e-6);
                 }
             }
