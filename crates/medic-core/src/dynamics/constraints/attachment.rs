@@ -138,10 +138,10 @@ mod tests {
                 minus[v][k] -= h;
                 let numeric = (term.energy(&plus) - term.energy(&minus)) / (2.0 * h);
                 assert!((numeric - term.gradient(&x, v)[k]).abs() <= 1e-9);
-                for u in 0..3 {
+                for (u, row) in weights.iter().enumerate() {
                     let dg = (term.gradient(&plus, u) - term.gradient(&minus, u)) / (2.0 * h);
                     let mut column = Vector3::zeros();
-                    column[k] = weights[u][v];
+                    column[k] = row[v];
                     assert!((dg - column).norm() <= 1e-6);
                 }
             }
