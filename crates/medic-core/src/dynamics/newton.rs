@@ -76,6 +76,7 @@ pub(super) fn solve(
     energy.update_rotations(x, rotations);
     let mut gradient = problem.gradient(x, rotations);
     let mut residual = problem.residual(&gradient);
+    let mut energy_now = problem.value(x, rotations);
     report.record(residual, start.elapsed().as_secs_f64());
     let n = pattern.n_dofs();
     while residual > params.tolerance && report.iterations < params.max_iterations {
@@ -121,7 +122,7 @@ pub(super) fn solve(
                 "no descent direction from the projected Hessian".into(),
             )
         })?;
-        line_search(problem, &gradient, &direction, x, rotations);
+        energy_now = line_search(problem, &gradient, &direction, energy_now, x, rotations);
         gradient = problem.gradient(x, rotations);
         residual = problem.residual(&gradient);
         report.iterations += 1;
@@ -131,15 +132,17 @@ pub(super) fn solve(
     Ok(report)
 }
 
-/// Backtracking on E along `direction` (DOF order) from `x`; leaves `x` and `rotations` at the
-/// accepted point. A slack of round-off size lets the last steps near the minimum through.
+/// Backtracking on E along `direction` (DOF order) from `x`, whose energy is `e0` (J); leaves
+/// `x` and `rotations` at the accepted point and returns its energy. A slack of round-off size
+/// lets the last steps near the minimum through.
 fn line_search(
     problem: &NewtonProblem,
     gradient: &[Vector3<f64>],
     direction: &[f64],
+    e0: f64,
     x: &mut [Vector3<f64>],
     rotations: &mut [Matrix3<f64>],
-) {
+) -> f64 {
     let NewtonProblem {
         energy,
         pattern,
@@ -153,7 +156,6 @@ fn line_search(
         Vector3::new(direction[3 * b], direction[3 * b + 1], direction[3 * b + 2])
     };
     let slope: f64 = free.iter().map(|&v| gradient[v].dot(&step(v))).sum();
-    let e0 = problem.value(x, rotations);
     let origin: Vec<Vector3<f64>> = free.iter().map(|&v| x[v]).collect();
     let mut trial_rotations = rotations.to_vec();
     let mut alpha = 1.0;
@@ -166,7 +168,7 @@ fn line_search(
         let e = problem.value(x, &trial_rotations);
         if e <= e0 + ARMIJO * alpha * slope + 1e-13 * e0.abs() {
             rotations.copy_from_slice(&trial_rotations);
-            return;
+            return e;
         }
         alpha *= 0.5;
     }
@@ -175,4 +177,5 @@ fn line_search(
         x[v] = *o;
     }
     energy.update_rotations(x, rotations);
+    e0
 }
