@@ -19,7 +19,7 @@ impl Default for ReusePolicy {
     fn default() -> Self {
         Self {
             max_iterations: 40,
-            refactor_after: 8,
+            refactor_after: 3,
         }
     }
 }

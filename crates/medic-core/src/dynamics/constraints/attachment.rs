@@ -37,7 +37,6 @@ impl Attachment {
     pub fn gradient(&self, x: &[Vector3<f64>], local: usize) -> Vector3<f64> {
         self.offset(x) * (self.stiffness * self.barycentric[local])
     }
-
 }
 
 /// The attachment family: a list of terms.

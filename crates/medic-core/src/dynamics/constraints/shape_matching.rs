@@ -128,11 +128,15 @@ impl ShapeMatchingConstraints {
         let p = q.map(|qi| rotation * qi.cross_matrix());
         let k = self.stiffness[t];
         let mut blocks = [[Matrix3::zeros(); 4]; 4];
+        // The element Hessian is symmetric: compute j ≥ i, mirror the rest.
         for i in 0..4 {
             let pz = p[i] * z;
-            for j in 0..4 {
+            for j in i..4 {
                 let delta = if i == j { 0.75 } else { -0.25 };
                 blocks[i][j] = (Matrix3::identity() * delta - pz * p[j].transpose()) * k;
+                if j > i {
+                    blocks[j][i] = blocks[i][j].transpose();
+                }
             }
         }
         blocks
