@@ -113,23 +113,18 @@ impl HessianMatrix {
         let n = pattern.n_dofs();
         let k = x.len() / n;
         let row_ptr = &pattern.full_row_ptr;
-        let products: Vec<f64> = (0..n)
-            .into_par_iter()
-            .flat_map_iter(|row| {
-                let entries = row_ptr[row]..row_ptr[row + 1];
-                (0..k).map(move |column| {
-                    let x = &x[column * n..(column + 1) * n];
-                    entries
-                        .clone()
-                        .map(|e| {
-                            self.values[pattern.full_slot[e] as usize]
-                                * x[pattern.full_col[e] as usize]
-                        })
-                        .sum::<f64>()
-                })
-            })
-            .collect();
-        for (row, values) in products.chunks_exact(k).enumerate() {
+        // Row-major products, one chunk of k per row, then transposed into `y`.
+        let mut rows = vec![0.0; n * k];
+        rows.par_chunks_mut(k).enumerate().for_each(|(row, out)| {
+            for e in row_ptr[row]..row_ptr[row + 1] {
+                let value = self.values[pattern.full_slot[e] as usize];
+                let col = pattern.full_col[e] as usize;
+                for (c, o) in out.iter_mut().enumerate() {
+                    *o += value * x[c * n + col];
+                }
+            }
+        });
+        for (row, values) in rows.chunks_exact(k).enumerate() {
             for (column, value) in values.iter().enumerate() {
                 y[column * n + row] = *value;
             }
