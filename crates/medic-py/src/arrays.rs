@@ -4,7 +4,7 @@ use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
-use crate::exceptions::{ExceptionClass, MESH_ERROR, PARAMETER_ERROR};
+use crate::exceptions::{ExceptionClass, GEOMETRY_ERROR, MESH_ERROR, PARAMETER_ERROR};
 
 /// Which exception a malformed argument raises.
 #[derive(Clone, Copy)]
@@ -13,6 +13,8 @@ pub enum Arg {
     Mesh,
     /// Anything else: `ParameterError`.
     Parameter,
+    /// Cameras, poses and other geometry: `GeometryError`.
+    Geometry,
 }
 
 impl Arg {
@@ -20,6 +22,7 @@ impl Arg {
         match self {
             Arg::Mesh => &MESH_ERROR,
             Arg::Parameter => &PARAMETER_ERROR,
+            Arg::Geometry => &GEOMETRY_ERROR,
         }
     }
 
@@ -82,13 +85,20 @@ fn check_shape(shape: &[usize], expected: &[Option<usize>], name: &str, arg: Arg
     )))
 }
 
+/// Real values of any shape (integers and floats; not booleans, complex or text), possibly
+/// non-finite, with the shape.
+pub fn raw_reals(obj: &Bound<'_, PyAny>, name: &str, arg: Arg) -> PyResult<(Vec<f64>, Vec<usize>)> {
+    let a = checked::<f64>(obj, name, arg, "fiu", "float64")?;
+    Ok((a.values, a.shape))
+}
+
 /// Real values of any shape, all finite, with the shape.
 pub fn reals(obj: &Bound<'_, PyAny>, name: &str, arg: Arg) -> PyResult<(Vec<f64>, Vec<usize>)> {
-    let a = checked::<f64>(obj, name, arg, "fiu", "float64")?;
-    if let Some(i) = a.values.iter().position(|v| !v.is_finite()) {
+    let (values, shape) = raw_reals(obj, name, arg)?;
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
         return Err(arg.err(format!("{name} has a non-finite value at flat index {i}")));
     }
-    Ok((a.values, a.shape))
+    Ok((values, shape))
 }
 
 /// An (N, 3) array of points (m), possibly with NaN/inf (for data the core filters itself,

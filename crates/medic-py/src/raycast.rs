@@ -10,19 +10,15 @@ use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
+use crate::arrays::{self, Arg};
 use crate::error::detached;
 use crate::exceptions::GEOMETRY_ERROR;
 use crate::mesh::PyTetMesh;
 
-/// Values (row-major) and shape of `obj` as float64; a non-numeric input raises GeometryError.
+/// Values (row-major) and shape of `obj` as float64; booleans, complex numbers, text or
+/// objects raise GeometryError.
 fn real_array(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<f64>, Vec<usize>)> {
-    let np = obj.py().import("numpy")?;
-    let array = np
-        .call_method1("asarray", (obj, "float64"))
-        .and_then(|a| np.call_method1("ascontiguousarray", (a,)))
-        .map_err(|e| GEOMETRY_ERROR.err(format!("{name} is not an array of real numbers: {e}")))?;
-    let array = array.cast_into::<PyArrayDyn<f64>>()?.readonly();
-    Ok((array.as_slice()?.to_vec(), array.shape().to_vec()))
+    arrays::raw_reals(obj, name, Arg::Geometry)
 }
 
 fn shape_error(name: &str, want: &str, shape: &[usize]) -> PyErr {
