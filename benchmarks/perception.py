@@ -31,6 +31,7 @@ import numpy as np
 
 import medic
 from medic.perception import StereoCamera, segment_marker, segment_tissue
+from medic.world import endoscope
 
 
 def median_ms(f: Callable[[], object], repeats: int) -> float:
@@ -41,14 +42,6 @@ def median_ms(f: Callable[[], object], repeats: int) -> float:
         f()
         times.append(time.perf_counter() - start)
     return float(np.median(times) * 1e3)
-
-
-def endoscope(target: np.ndarray, width: int, height: int) -> medic.Camera:
-    f = 560.0 * width / 640
-    K = np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
-    tilt = np.radians(10.0)
-    eye = target + 0.10 * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
-    return medic.Camera.look_at(eye, target, [0.0, 1.0, 0.0], K, width, height)
 
 
 def default_scene() -> tuple[medic.mesh.GroovePhantom, np.ndarray, np.ndarray, np.ndarray]:
@@ -65,7 +58,7 @@ def default_scene() -> tuple[medic.mesh.GroovePhantom, np.ndarray, np.ndarray, n
 
 def case(width: int, height: int, repeats: int) -> dict:
     phantom, x, band, target = default_scene()
-    left = endoscope(phantom.crease.mean(axis=0), width, height)
+    left = endoscope(phantom.crease.mean(axis=0), width=width, height=height)
     right = left.stereo_right(0.005)
     frame = medic.StereoRenderer(marker=band, seed=1).render(
         medic.RaycastScene(phantom.mesh, x), left, right

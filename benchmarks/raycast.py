@@ -34,8 +34,8 @@ from trimesh.ray.ray_pyembree import RayMeshIntersector
 
 import medic
 from medic.mesh import groove_phantom, nearest_surface_face
+from medic.world import endoscope
 
-K = np.array([[560.0, 0.0, 319.5], [0.0, 560.0, 239.5], [0.0, 0.0, 1.0]])
 WIDTH, HEIGHT = 640, 480
 
 
@@ -47,12 +47,6 @@ def median_ms(f: Callable[[], object], repeats: int) -> float:
         f()
         times.append(time.perf_counter() - start)
     return float(np.median(times) * 1e3)
-
-
-def endoscope(target: np.ndarray) -> medic.Camera:
-    tilt = np.radians(10.0)
-    eye = target + 0.10 * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
-    return medic.Camera.look_at(eye, target, [0.0, 1.0, 0.0], K, WIDTH, HEIGHT)
 
 
 def pushed_states(mesh: medic.TetMesh, fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

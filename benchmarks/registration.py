@@ -19,18 +19,15 @@ import numpy as np
 
 import medic
 from medic.mesh import groove_phantom, nearest_surface_face
+from medic.world import endoscope
 
-K = np.array([[560.0, 0.0, 319.5], [0.0, 560.0, 239.5], [0.0, 0.0, 1.0]])
 STEPS, STEP, RADIUS = 40, 0.8e-3, 2.5e-3
 
 
 def main() -> None:
     phantom = groove_phantom(45.0)
     mesh = phantom.mesh
-    target = np.array([0.04, 0.025, 0.015])
-    tilt = np.radians(10.0)
-    eye = target + 0.1 * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
-    camera = medic.Camera.look_at(eye, target, [0.0, 1.0, 0.0], K, 640, 480)
+    camera = endoscope([0.04, 0.025, 0.015])
     face = nearest_surface_face(
         mesh, [0.04 - 0.015 * np.tan(np.radians(22.5)) - 0.003, 0.025, 0.03]
     )

@@ -8,18 +8,10 @@ import numpy as np
 import pytest
 
 import medic
+from medic.world import endoscope
 
-K = np.array([[560.0, 0.0, 319.5], [0.0, 560.0, 239.5], [0.0, 0.0, 1.0]])
 CREASE_X = 0.04
 BOTTOM = 0.015
-
-
-def endoscope(tilt_deg=10.0, distance=0.10):
-    """The DESIGN.md §7 endoscope: 10 cm above the groove, tilted across it."""
-    look = np.array([CREASE_X, 0.025, BOTTOM])
-    tilt = np.radians(tilt_deg)
-    eye = look + distance * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
-    return medic.Camera.look_at(eye, look, [0.0, 1.0, 0.0], K, 640, 480)
 
 
 class Scene:
@@ -48,7 +40,9 @@ def scene():
 
 @pytest.fixture(scope="module")
 def visible(scene):
-    return medic.RaycastScene(scene.mesh, scene.x).visible_faces(endoscope(), stride=4)
+    return medic.RaycastScene(scene.mesh, scene.x).visible_faces(
+        endoscope([CREASE_X, 0.025, BOTTOM]), stride=4
+    )
 
 
 @pytest.fixture(scope="module")

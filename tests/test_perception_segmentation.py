@@ -15,13 +15,7 @@ from medic.perception import (
     segment_tissue,
     segment_tool,
 )
-
-
-def endoscope(target):
-    K = np.array([[560.0, 0.0, 319.5], [0.0, 560.0, 239.5], [0.0, 0.0, 1.0]])
-    tilt = np.radians(10.0)
-    eye = np.asarray(target) + 0.10 * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
-    return medic.Camera.look_at(eye, target, [0.0, 1.0, 0.0], K, 640, 480)
+from medic.world import endoscope
 
 
 @pytest.fixture(scope="module")

@@ -11,19 +11,9 @@ from skimage import data
 
 import medic
 from medic.perception import SGBMMatcher, SGBMParams, StereoCamera, segment_tissue
+from medic.world import endoscope
 
 BASELINE = 0.005
-TILT_DEG = 10.0
-
-
-def endoscope(target, width=640, height=480, distance=0.10):
-    """The §7 endoscope: f = 560 px at 640 px width (same field of view at any size), looking
-    down at ``target`` from ``distance`` m, tilted 10° across the groove."""
-    f = 560.0 * width / 640
-    K = np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
-    tilt = np.radians(TILT_DEG)
-    eye = np.asarray(target) + distance * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
-    return medic.Camera.look_at(eye, target, [0.0, 1.0, 0.0], K, width, height)
 
 
 def marker_band(phantom):
@@ -154,8 +144,8 @@ def test_search_range_and_parameters_follow_the_calibration(default_view):
     assert matcher.min_disparity == 9 and matcher.num_disparities == 96
     assert matcher.block_size == 5 and matcher.speckle_window == 100
     big = StereoCamera.from_cameras(
-        endoscope([0.04, 0.025, 0.015], 1280, 1024),
-        endoscope([0.04, 0.025, 0.015], 1280, 1024).stereo_right(BASELINE),
+        endoscope([0.04, 0.025, 0.015], width=1280, height=1024),
+        endoscope([0.04, 0.025, 0.015], width=1280, height=1024).stereo_right(BASELINE),
     )
     assert big.matcher.block_size == 11 and big.matcher.speckle_window == 400
     assert big.matcher.num_disparities % 16 == 0 and big.matcher.max_disparity >= 186.6
@@ -194,7 +184,7 @@ def test_point_cloud_at_8_and_12_cm(phantom, deformed, truth, distance):
 
 
 def test_point_cloud_at_1280x1024(phantom, deformed, truth):
-    left = endoscope(phantom.crease.mean(axis=0), 1280, 1024)
+    left = endoscope(phantom.crease.mean(axis=0), width=1280, height=1024)
     right = left.stereo_right(BASELINE)
     frame = render(phantom, deformed, left, right)
     camera = StereoCamera.from_cameras(left, right)

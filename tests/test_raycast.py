@@ -7,6 +7,7 @@ import trimesh
 from trimesh.ray.ray_pyembree import RayMeshIntersector
 
 import medic
+from medic.world import endoscope
 
 K = np.array([[560.0, 0.0, 319.5], [0.0, 560.0, 239.5], [0.0, 0.0, 1.0]])
 W, H = 640, 480
@@ -15,13 +16,6 @@ W, H = 640, 480
 @pytest.fixture(scope="module")
 def phantom():
     return medic.mesh.groove_phantom(45.0)
-
-
-def endoscope(target, tilt_deg=10.0, distance=0.10):
-    """The §7 endoscope: 10 cm from the target, looking down, tilted across the groove (x)."""
-    tilt = np.radians(tilt_deg)
-    eye = np.asarray(target) + distance * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
-    return medic.Camera.look_at(eye, target, [0.0, 1.0, 0.0], K, W, H)
 
 
 @pytest.fixture(scope="module")

@@ -10,16 +10,9 @@ import trimesh
 import medic
 from medic.perception import StereoCamera, segment_tissue
 from medic.reconstruction import HeightfieldParams, fit_heightfield
+from medic.world import endoscope
 
 ANGLE = 45.0  # P1
-
-
-def endoscope(target):
-    """The §7 endoscope: 640 × 480, f = 560 px, 10 cm from the target, tilted 10°."""
-    K = np.array([[560.0, 0.0, 319.5], [0.0, 560.0, 239.5], [0.0, 0.0, 1.0]])
-    tilt = np.radians(10.0)
-    eye = np.asarray(target) + 0.10 * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
-    return medic.Camera.look_at(eye, target, [0.0, 1.0, 0.0], K, 640, 480)
 
 
 @pytest.fixture(scope="module")

@@ -6,16 +6,7 @@ import pytest
 
 import medic
 from medic.mesh import groove_phantom, nearest_surface_face
-
-K = np.array([[560.0, 0.0, 319.5], [0.0, 560.0, 239.5], [0.0, 0.0, 1.0]])
-
-
-def endoscope() -> medic.Camera:
-    """The §7 endoscope: 10 cm from the groove, looking down, tilted 10° across it."""
-    target = np.array([0.04, 0.025, 0.015])
-    tilt = np.radians(10.0)
-    eye = target + 0.1 * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
-    return medic.Camera.look_at(eye, target, [0.0, 1.0, 0.0], K, 640, 480)
+from medic.world import endoscope
 
 
 def surface_cloud(mesh: medic.TetMesh, x: np.ndarray, camera: medic.Camera) -> np.ndarray:
@@ -34,7 +25,7 @@ def pushed_truth():
     truth = medic.Simulator(mesh, phantom.fixed)
     truth.couple(nearest_surface_face(mesh, [0.025, 0.025, 0.03]), radius=4e-3)
     x_truth = truth.solve(mesh.vertices, truth.p0 + [0.0, 0.0, -0.005])
-    camera = endoscope()
+    camera = endoscope([0.04, 0.025, 0.015])
     return phantom, x_truth, surface_cloud(mesh, x_truth, camera), camera
 
 

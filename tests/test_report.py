@@ -7,18 +7,14 @@ import pytest
 
 import medic
 from medic.report import aps_heatmap
-
-K = np.array([[560.0, 0.0, 319.5], [0.0, 560.0, 239.5], [0.0, 0.0, 1.0]])
+from medic.world import endoscope
 
 
 @pytest.fixture(scope="module")
 def request_state():
     phantom = medic.mesh.groove_phantom(45.0)
     mesh, x = phantom.mesh, phantom.mesh.vertices
-    look = np.array([0.04, 0.025, 0.015])
-    tilt = np.radians(10.0)
-    eye = look + 0.1 * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
-    camera = medic.Camera.look_at(eye, look, [0.0, 1.0, 0.0], K, 640, 480)
+    camera = endoscope([0.04, 0.025, 0.015])
     sim = medic.Simulator(mesh, phantom.fixed)
     dissection = medic.Dissection(mesh, x, [0.04, 0.01, 0.015], [0.04, 0.04, 0.015])
     objective = medic.ExposureObjective(dissection, x)

@@ -5,7 +5,7 @@ the Python-side pieces (mesh generators and I/O in :mod:`medic.mesh`, the CLI).
 """
 
 import medic.perception as perception
-from medic import mesh, report
+from medic import mesh, report, world
 from medic._core import (
     AttachmentJacobian,
     Camera,
@@ -81,4 +81,5 @@ __all__ = [
     "report",
     "select_assistance_position",
     "visible_faces",
+    "world",
 ]
