@@ -1,14 +1,18 @@
 """medic: MEDiC robotic dissection assistance (paper: shared/paper/medic.tex).
 
 The tissue model lives in the Rust core (``medic._core``); this package re-exports it and adds
-the Python-side pieces (mesh generators and I/O in :mod:`medic.mesh`, the CLI).
+the Python-side pieces: mesh generators and I/O (:mod:`medic.mesh`), perception, reconstruction,
+the PSM command stream (:mod:`medic.psm`), the assistance loop (:class:`Assistant`), scenes, the
+simulated world (:mod:`medic.world`) and the CLI.
 """
 
 import medic.perception as perception
-from medic import mesh, report, world
+from medic import mesh, report, scene, world
 from medic._core import (
     AttachmentJacobian,
     Camera,
+    Controller,
+    ControlStep,
     Cylinder,
     Dissection,
     ExposureObjective,
@@ -41,11 +45,16 @@ from medic._core import (
     select_assistance_position,
     visible_faces,
 )
+from medic.assistant import Assistant, AssistantParams, StepRecord
 from medic.reconstruction import reconstruct
 
 __all__ = [
+    "Assistant",
+    "AssistantParams",
     "AttachmentJacobian",
     "Camera",
+    "ControlStep",
+    "Controller",
     "Cylinder",
     "JacobianReport",
     "Dissection",
@@ -68,6 +77,7 @@ __all__ = [
     "Selection",
     "Simulator",
     "SolveReport",
+    "StepRecord",
     "SolverError",
     "SolverParams",
     "StereoFrame",
@@ -79,6 +89,7 @@ __all__ = [
     "raycast",
     "reconstruct",
     "report",
+    "scene",
     "select_assistance_position",
     "visible_faces",
     "world",

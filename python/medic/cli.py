@@ -15,10 +15,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``medic``; returns the process exit code."""
     parser = argparse.ArgumentParser(prog="medic", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
-    demo = commands.add_parser(
-        "demo", help="push the built-in groove phantom with the tissue model (preview)"
-    )
+    demo = commands.add_parser("demo", help="Algorithm 1 on the built-in P1 phantom")
     demo.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
+    demo.add_argument("--seed", type=int, default=0, help="the world's seed")
+    run = commands.add_parser("run", help="one trial of a scene file's method")
+    run.add_argument("scene", type=Path, help="scene TOML (e.g. scenes/p1.toml)")
+    run.add_argument("--out", type=Path, required=True, help="output folder")
+    run.add_argument("--seed", type=int, default=0, help="the world's seed")
     replay = commands.add_parser(
         "replay", help="re-drive a SimulatedPSM from a PSM log and report divergence"
     )
@@ -28,7 +31,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "demo":
         from medic.demo import run_demo
 
-        run_demo(args.out)
+        run_demo(args.out, seed=args.seed)
+    elif args.command == "run":
+        from medic.demo import summary
+        from medic.scene import load_scene
+        from medic.trial import run_trial
+
+        result = run_trial(load_scene(args.scene), seed=args.seed, out=args.out)
+        print(summary(result))
     elif args.command == "replay":
         return run_replay(args)
     return 0

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from medic._core import Camera, Dissection, ParameterError, RaycastScene, Selection, TetMesh
 
-__all__ = ["Heatmap", "aps_heatmap"]
+__all__ = ["Heatmap", "aps_heatmap", "marker_outline", "servo_curves"]
 
 
 @dataclass(frozen=True)
@@ -170,3 +170,38 @@ def aps_heatmap(
         point_pixel=point_pixel,
         target_pixels=target_pixels,
     )
+
+
+def marker_outline(path: str | os.PathLike[str], image: ArrayLike) -> int:
+    """Writes ``image`` (H, W, 3) uint8 RGB as a PNG with the blue marker's segmentation
+    (:func:`medic.perception.segment_marker`) outlined in yellow; returns its pixel count."""
+    import cv2
+
+    from medic.perception import segment_marker
+
+    picture = np.ascontiguousarray(np.asarray(image, dtype=np.uint8))
+    mask = segment_marker(picture)
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    outlined = cv2.drawContours(picture.copy(), contours, -1, (255, 255, 0), 1)
+    cv2.imwrite(os.fspath(path), cv2.cvtColor(outlined, cv2.COLOR_RGB2BGR))
+    return int(mask.sum())
+
+
+def servo_curves(path: str | os.PathLike[str], records: list, *, dpi: int = 100) -> None:
+    """Writes a PNG of the RMS weighted error and the mean wedge angle (degrees) per control
+    step of ``records`` (:class:`medic.assistant.StepRecord`); held steps are gaps."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    steps = [r.index for r in records]
+    error = [np.nan if r.error_rms is None else r.error_rms for r in records]
+    wedge = [np.nan if r.wedge_mean_deg is None else r.wedge_mean_deg for r in records]
+    figure = Figure(figsize=(6.4, 3.2), dpi=dpi)
+    FigureCanvasAgg(figure)
+    left, right = figure.subplots(1, 2)
+    left.plot(steps, error, "o-", markersize=3)
+    left.set(xlabel="control step", ylabel="RMS weighted error", title="error")
+    right.plot(steps, wedge, "o-", markersize=3, color="tab:orange")
+    right.set(xlabel="control step", ylabel="mean wedge angle (°)", title="wedge")
+    figure.tight_layout()
+    figure.savefig(os.fspath(path))

@@ -1,6 +1,7 @@
 //! The crate-wide error: one variant per module's own `thiserror` enum, so a binding can map
 //! every core failure to its exception in one place.
 use crate::aps::ApsError;
+use crate::control::ControlError;
 use crate::dynamics::SolverError;
 use crate::exposure::ExposureError;
 use crate::mesh::MeshError;
@@ -28,4 +29,7 @@ pub enum CoreError {
     /// Invalid registration observation or settings.
     #[error(transparent)]
     Registration(#[from] RegistrationError),
+    /// Invalid control parameters or inputs.
+    #[error(transparent)]
+    Control(#[from] ControlError),
 }

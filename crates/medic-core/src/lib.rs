@@ -1,11 +1,14 @@
 //! medic-core: the pure-Rust core of MEDiC (paper: `shared/paper/medic.tex`).
 //!
-//! Tetrahedral meshes ([`mesh`]) and the quasi-static tissue model ([`dynamics`]); later modules
-//! (Jacobians, exposure, ray casting, APS) build on these. All quantities are SI (metres, pascals,
+//! Tetrahedral meshes ([`mesh`]), the quasi-static tissue model ([`dynamics`]), its derivatives
+//! ([`diff`]), the exposure objective ([`exposure`]), ray casting ([`raycast`]), assistance
+//! position selection ([`aps`]), registration ([`registration`]) and the servoing law
+//! ([`control`]). All quantities are SI (metres, pascals,
 //! newtons); positions are `nalgebra::Vector3<f64>` per vertex.
 #![warn(missing_docs)]
 
 pub mod aps;
+pub mod control;
 pub mod diff;
 pub mod dynamics;
 mod error;

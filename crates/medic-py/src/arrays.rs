@@ -26,7 +26,7 @@ impl Arg {
         }
     }
 
-    fn err(self, message: String) -> PyErr {
+    pub(crate) fn err(self, message: String) -> PyErr {
         self.class().err(message)
     }
 }

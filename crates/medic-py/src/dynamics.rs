@@ -289,20 +289,43 @@ pub struct PySimulator {
 #[pymethods]
 impl PySimulator {
     #[new]
-    #[pyo3(signature = (mesh, fixed, *, material = None, params = None))]
+    #[pyo3(signature = (mesh, fixed, *, material = None, params = None, stiffness_scale = None))]
     fn new(
         py: Python<'_>,
         mesh: Py<PyTetMesh>,
         fixed: &Bound<'_, PyAny>,
         material: Option<PyRef<'_, PyMaterial>>,
         params: Option<PyRef<'_, PySolverParams>>,
+        stiffness_scale: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let fixed = arrays::indices(fixed, "fixed", Arg::Parameter)?;
+        let scale = stiffness_scale
+            .map(|s| arrays::reals(s, "stiffness_scale", Arg::Parameter))
+            .transpose()?;
+        if let Some((_, shape)) = &scale {
+            if shape.len() != 1 {
+                return Err(Arg::Parameter.err(format!(
+                    "stiffness_scale must be 1-D (one factor per tet), got shape {shape:?}"
+                )));
+            }
+        }
         let core_mesh = mesh.get().inner.clone();
         let material = material.map_or_else(Material::default, |m| m.inner);
         let params = params.map_or_else(SolverParams::default, |p| p.inner);
-        let inner = detached(py, || Simulator::new(core_mesh, &fixed, material, params))?;
+        let inner = detached(py, || {
+            let mut sim = Simulator::new(core_mesh, &fixed, material, params)?;
+            if let Some((scale, _)) = &scale {
+                sim.set_stiffness_scale(scale)?;
+            }
+            Ok::<_, medic_core::dynamics::SolverError>(sim)
+        })?;
         Ok(Self { inner, mesh })
+    }
+
+    /// Per-tet stiffness factors (M,), dimensionless (all 1 unless given).
+    #[getter]
+    fn stiffness_scale<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.stiffness_scale())
     }
 
     /// The mesh.

@@ -43,7 +43,7 @@ pub fn to_py(error: impl Into<CoreError>) -> PyErr {
         }
         CoreError::Aps(ApsError::NoCandidate(_)) => GEOMETRY_ERROR.err(message),
         CoreError::Aps(ApsError::Solver(inner)) => to_py(inner),
-        CoreError::Registration(_) => PARAMETER_ERROR.err(message),
+        CoreError::Registration(_) | CoreError::Control(_) => PARAMETER_ERROR.err(message),
         CoreError::Aps(ApsError::Exposure(inner)) => to_py(inner),
     }
 }

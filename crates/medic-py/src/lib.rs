@@ -5,6 +5,7 @@ use pyo3::prelude::*;
 
 mod aps;
 mod arrays;
+mod control;
 mod dynamics;
 mod error;
 mod exceptions;
@@ -22,6 +23,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     exposure::register(m)?;
     aps::register(m)?;
     registration::register(m)?;
+    control::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

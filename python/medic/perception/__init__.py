@@ -6,6 +6,7 @@ Images are numpy uint8 (H, W, 3) RGB; sizes are (width, height); lengths are met
 """
 
 from medic.perception.calibration import StereoCalibration, read_calibration, write_calibration
+from medic.perception.cloud import voxel_downsample
 from medic.perception.matching import DisparityMatcher, SGBMMatcher, SGBMParams
 from medic.perception.segmentation import (
     MARKER_HUES,
@@ -38,5 +39,6 @@ __all__ = [
     "segment_marker",
     "segment_tissue",
     "segment_tool",
+    "voxel_downsample",
     "write_calibration",
 ]

@@ -20,12 +20,13 @@ pub struct ElasticEnergy {
 }
 
 impl ElasticEnergy {
-    /// Builds the terms of `mesh` with `material` (validated by the caller).
-    pub fn new(mesh: &TetMesh, material: &Material) -> Self {
+    /// Builds the terms of `mesh` with `material` and a per-tet stiffness factor `scale`
+    /// (dimensionless, one per tet: a spatial stiffness field), both validated by the caller.
+    pub fn new(mesh: &TetMesh, material: &Material, scale: &[f64]) -> Self {
         let edge = mesh.mean_edge_length();
         Self {
-            distance: DistanceConstraints::new(mesh, material.distance_modulus),
-            shape: ShapeMatchingConstraints::new(mesh, material.shape_modulus),
+            distance: DistanceConstraints::new(mesh, material.distance_modulus, scale),
+            shape: ShapeMatchingConstraints::new(mesh, material.shape_modulus, scale),
             adjacency: Adjacency::new(mesh),
             characteristic_force: (material.distance_modulus + material.shape_modulus)
                 * edge
@@ -160,7 +161,11 @@ mod tests {
             distance_modulus: 3e3,
             shape_modulus: 7e3,
         };
-        let energy = ElasticEnergy::new(&mesh, &material);
+        // A spatial stiffness field, as the simulated world's truth tissue has.
+        let field: Vec<f64> = (0..mesh.tets().len())
+            .map(|t| 1.0 + 0.3 * (t as f64 * 0.7).sin())
+            .collect();
+        let energy = ElasticEnergy::new(&mesh, &material, &field);
         let x = deformed_state(&mesh);
         let mut rotations = vec![Matrix3::identity(); mesh.tets().len()];
         energy.update_rotations(&x, &mut rotations);
@@ -192,7 +197,7 @@ mod tests {
     #[test]
     fn energy_is_invariant_under_rigid_motion() {
         let mesh = box_mesh([0.02, 0.015, 0.01], 0.005).unwrap();
-        let energy = ElasticEnergy::new(&mesh, &Material::default());
+        let energy = ElasticEnergy::new(&mesh, &Material::default(), &vec![1.0; mesh.tets().len()]);
         let rotation = nalgebra::Rotation3::from_euler_angles(0.3, -0.7, 1.2);
         let moved: Vec<Vector3<f64>> = mesh
             .vertices()

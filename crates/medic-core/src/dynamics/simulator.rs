@@ -42,6 +42,7 @@ struct JacobianMemo {
 pub struct Simulator {
     mesh: Arc<TetMesh>,
     material: Material,
+    stiffness_scale: Vec<f64>,
     params: SolverParams,
     energy: ElasticEnergy,
     boundary: Boundary,
@@ -69,7 +70,8 @@ impl Simulator {
     ) -> Result<Self, SolverError> {
         material.validate()?;
         params.validate()?;
-        let energy = ElasticEnergy::new(&mesh, &material);
+        let stiffness_scale = vec![1.0; mesh.tets().len()];
+        let energy = ElasticEnergy::new(&mesh, &material, &stiffness_scale);
         let boundary = Boundary::new(mesh.n_vertices(), fixed)?;
         let colouring = Colouring::new(&mesh, energy.adjacency(), boundary.free());
         let rotations = vec![Matrix3::identity(); mesh.tets().len()];
@@ -77,6 +79,7 @@ impl Simulator {
         Ok(Self {
             mesh,
             material,
+            stiffness_scale,
             params,
             energy,
             boundary,
@@ -113,6 +116,37 @@ impl Simulator {
     pub fn set_params(&mut self, params: SolverParams) -> Result<(), SolverError> {
         params.validate()?;
         self.params = params;
+        Ok(())
+    }
+
+    /// The per-tet stiffness factors (dimensionless; all 1 unless set).
+    pub fn stiffness_scale(&self) -> &[f64] {
+        &self.stiffness_scale
+    }
+
+    /// Scales both moduli in each tet by `scale[t]` (a spatial stiffness field, DESIGN.md §3)
+    /// and forgets the cached factorization and Jacobian.
+    ///
+    /// # Errors
+    /// [`SolverError::InvalidInput`] unless there is one finite factor > 0 per tet.
+    pub fn set_stiffness_scale(&mut self, scale: &[f64]) -> Result<(), SolverError> {
+        if scale.len() != self.mesh.tets().len() {
+            return Err(SolverError::InvalidInput(format!(
+                "stiffness_scale needs one factor per tet ({}), got {}",
+                self.mesh.tets().len(),
+                scale.len()
+            )));
+        }
+        if let Some(t) = scale.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(SolverError::InvalidInput(format!(
+                "stiffness_scale[{t}] must be finite and > 0, got {}",
+                scale[t]
+            )));
+        }
+        self.stiffness_scale = scale.to_vec();
+        self.energy = ElasticEnergy::new(&self.mesh, &self.material, scale);
+        self.linear.invalidate();
+        self.last_jacobian = None;
         Ok(())
     }
 

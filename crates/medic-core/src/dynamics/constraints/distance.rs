@@ -21,14 +21,15 @@ pub struct DistanceConstraints {
 const COLLAPSED: f64 = 1e-9;
 
 impl DistanceConstraints {
-    /// Rest data and stiffnesses for a mesh and a distance modulus `modulus` (Pa): each tet gives
-    /// a sixth of its volume to each of its six edges.
-    pub fn new(mesh: &TetMesh, modulus: f64) -> Self {
+    /// Rest data and stiffnesses for a mesh and a distance modulus `modulus` (Pa) scaled per tet
+    /// by `scale` (dimensionless, one per tet): each tet gives a sixth of its scaled volume to
+    /// each of its six edges.
+    pub fn new(mesh: &TetMesh, modulus: f64, scale: &[f64]) -> Self {
         let edges = mesh.edges().to_vec();
         let x = mesh.vertices();
         let mut volume_share = vec![0.0; edges.len()];
         for (t, tet) in mesh.tets().iter().enumerate() {
-            let share = mesh.tet_volume(t) / 6.0;
+            let share = scale[t] * mesh.tet_volume(t) / 6.0;
             for (a, b) in [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)] {
                 let key = [tet[a].min(tet[b]), tet[a].max(tet[b])];
                 let e = edges.binary_search(&key).expect("edge of a tet");

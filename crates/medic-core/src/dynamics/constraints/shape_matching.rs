@@ -23,8 +23,9 @@ pub struct ShapeMatchingConstraints {
 }
 
 impl ShapeMatchingConstraints {
-    /// Rest data and stiffnesses for a mesh and a shape modulus `modulus` (Pa).
-    pub fn new(mesh: &TetMesh, modulus: f64) -> Self {
+    /// Rest data and stiffnesses for a mesh and a shape modulus `modulus` (Pa) scaled per tet by
+    /// `scale` (dimensionless, one per tet).
+    pub fn new(mesh: &TetMesh, modulus: f64, scale: &[f64]) -> Self {
         let x = mesh.vertices();
         let tets = mesh.tets().to_vec();
         let rest_offsets: Vec<[Vector3<f64>; 4]> = tets
@@ -39,7 +40,7 @@ impl ShapeMatchingConstraints {
             .enumerate()
             .map(|(t, q)| {
                 let spread: f64 = q.iter().map(|qi| qi.norm_squared()).sum();
-                modulus * mesh.tet_volume(t) / spread
+                scale[t] * modulus * mesh.tet_volume(t) / spread
             })
             .collect();
         Self {

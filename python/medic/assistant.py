@@ -1,0 +1,460 @@
+"""The assistance loop (paper Algorithm 1; DESIGN.md §5): the stateful object a teleop loop calls.
+
+:class:`Assistant` turns stereo frames into arm commands. ``request`` (Alg. 1 lines 1–5):
+perception → reconstruction refined across the target → dissection target and exposure
+objective → visibility → APS. ``approach``: to the chosen face along its normal, through the
+command stream, to ``press_depth`` past the modelled surface, then the model's rigid coupling
+(DESIGN.md §3). ``step`` (Alg. 1 lines 7–14), once per frame: perception → visibility → the
+registered state x_t → J_d at x_t → J_O → the PD law → one command through the
+:class:`medic.psm.CommandStream` (nothing else here calls the arm). Each step returns a
+:class:`StepRecord` with the error, wedge angles, Δp, fallbacks and every stage's time.
+
+The model end-effector position is p = p₀ + (measured tip − tip at the modelled surface), p₀
+the coupled face's centroid: the model is coupled at the instant the tool crosses the
+modelled surface on its approach.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike
+
+from medic._core import (
+    Camera,
+    Controller,
+    Dissection,
+    ExposureObjective,
+    GeometryError,
+    Material,
+    MedicError,
+    PerceptionError,
+    PointCloudObservation,
+    RaycastScene,
+    Selection,
+    Simulator,
+    SolverError,
+    SolverParams,
+    select_assistance_position,
+)
+from medic.contact import SurfaceIndex
+from medic.perception import ColorSegmenter, Segmenter, StereoCamera, voxel_downsample
+from medic.psm import CommandStream
+from medic.reconstruction import reconstruct
+
+__all__ = ["Assistant", "AssistantParams", "StepRecord"]
+
+
+@dataclass(frozen=True)
+class AssistantParams:
+    """Every tuning of the loop (the scene's ``[params]``, ``[phantom]`` grid and
+    ``[material]``; units SI, degrees only in ``*_deg``)."""
+
+    radii: tuple[float, ...] = (0.003, 0.006, 0.009)
+    ks: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
+    wedge_increase_deg: float = 45.0
+    wedge_max_deg: float = 170.0
+    stretch_gamma: float = 1.5
+    alpha: float = 0.1
+    l_min: float = 0.005
+    kp: float = 0.5
+    kd: float = 0.05
+    weights: tuple[float, float, float] = (1.0, 0.5, 0.5)
+    damping: float = 0.05
+    max_step: float = 0.8e-3
+    steps: int = 40
+    registration_weight: float = 1.0
+    registration_iterations: int = 3
+    """Outer (correspondence) iterations per registered solve; each frame continues from the
+    last, so a few suffice while the tissue moves little between frames."""
+    registration_voxel: float = 0.001
+    """The cloud is thinned to one point per voxel of this edge (m) before registration."""
+    press_depth: float = 0.001
+    approach_standoff: float = 0.01
+    contact_radius: float | None = None
+    cell: float = 0.005
+    fine_cell: float = 0.0015
+    fine_width: float = 0.012
+    distance_modulus: float = 5e3
+    shape_modulus: float = 5e3
+    visibility_stride: int = 4
+
+    @classmethod
+    def from_scene(cls, scene: Any) -> AssistantParams:
+        """The parameters of a :class:`medic.scene.Scene`."""
+        p, phantom, material = scene.params, scene.phantom, scene.material
+        return cls(
+            radii=tuple(p.radii),
+            ks=tuple(p.ks),
+            wedge_increase_deg=p.wedge_increase_deg,
+            wedge_max_deg=p.wedge_max_deg,
+            stretch_gamma=p.stretch_gamma,
+            alpha=p.alpha,
+            l_min=p.l_min,
+            kp=p.kp,
+            kd=p.kd,
+            weights=tuple(p.weights),  # type: ignore[arg-type]
+            damping=p.damping,
+            max_step=p.max_step,
+            steps=p.steps,
+            registration_weight=p.registration_weight,
+            press_depth=p.press_depth,
+            approach_standoff=p.approach_standoff,
+            contact_radius=p.contact_radius,
+            cell=phantom.cell,
+            fine_cell=phantom.fine_cell,
+            fine_width=phantom.fine_width,
+            distance_modulus=material.distance_modulus,
+            shape_modulus=material.shape_modulus,
+        )
+
+    def controller(self) -> Controller:
+        """A fresh PD controller with these gains."""
+        return Controller(
+            kp=self.kp,
+            kd=self.kd,
+            weights=self.weights,
+            damping=self.damping,
+            max_step=self.max_step,
+        )
+
+
+@dataclass
+class StepRecord:
+    """One control iteration: what was seen, decided and sent."""
+
+    index: int
+    status: str
+    """"running", "converged", "stalled", "out of steps" or "held" (no command: see events)."""
+    error_rms: float | None = None
+    wedge_deg: list[float | None] = field(default_factory=list)
+    """Per pair (None where the pair is not valid)."""
+    dp: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """The commanded Δp (m, world); zeros when nothing was sent."""
+    commanded: bool = False
+    p_model: list[float] | None = None
+    """The model end-effector position the step used (m, world)."""
+    fallbacks: list[str] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    solver: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def wedge_mean_deg(self) -> float | None:
+        """Mean wedge angle over the valid pairs (degrees)."""
+        values = [w for w in self.wedge_deg if w is not None]
+        return float(np.mean(values)) if values else None
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable copy."""
+        return {
+            "index": self.index,
+            "status": self.status,
+            "error_rms": self.error_rms,
+            "wedge_deg": self.wedge_deg,
+            "wedge_mean_deg": self.wedge_mean_deg,
+            "dp": self.dp,
+            "commanded": self.commanded,
+            "p_model": self.p_model,
+            "fallbacks": self.fallbacks,
+            "events": self.events,
+            "timings_ms": self.timings_ms,
+            "solver": self.solver,
+        }
+
+
+class Assistant:
+    """MEDiC's assistance loop around one arm and one calibrated stereo endoscope.
+
+    Args:
+        stream: the command stream to the assisting arm (the only way commands leave).
+        stereo: the endoscope's calibration and matcher.
+        params: loop tuning (default :class:`AssistantParams`).
+        segmenter: tissue/marker segmentation (default :class:`medic.perception.ColorSegmenter`).
+        assist_point: None (APS chooses the face, the full method) or a world point (m): the
+            visible face nearest to it is used instead (the ``no-aps`` baseline).
+    """
+
+    def __init__(
+        self,
+        stream: CommandStream,
+        stereo: StereoCamera,
+        *,
+        params: AssistantParams | None = None,
+        segmenter: Segmenter | None = None,
+        assist_point: ArrayLike | None = None,
+    ) -> None:
+        self.stream = stream
+        self.stereo = stereo
+        self.params = AssistantParams() if params is None else params
+        self.segmenter: Segmenter = ColorSegmenter() if segmenter is None else segmenter
+        self.assist_point = None if assist_point is None else _point(assist_point, "assist_point")
+        calibration = stereo.calibration
+        width, height = calibration.size
+        self.camera = Camera(calibration.K1, width, height, calibration.world_from_left)
+        """The left eye as a pinhole camera (lens distortion ignored for visibility)."""
+        self.records: list[StepRecord] = []
+        self.status = "idle"
+        """"idle", "requested", "in contact", then the final status of :meth:`step`."""
+        self._controller: Controller | None = None
+
+    # -- request (Alg. 1 lines 1–5) ------------------------------------------------------------
+
+    def request(
+        self, left: ArrayLike, right: ArrayLike, pixel1: ArrayLike, pixel2: ArrayLike
+    ) -> Selection:
+        """Starts assistance for the target drawn on the left image from ``pixel1`` to
+        ``pixel2`` ((row, column) px): reconstructs the tissue model refined across the target,
+        anchors the target and the objective in it, and selects the assistance position.
+
+        Raises:
+            PerceptionError: no tissue, no points, or a target pixel with no depth.
+            GeometryError: a target that does not lie on the reconstructed surface.
+        """
+        p = self.params
+        mask = self.segmenter.tissue(np.asarray(left))
+        points = self.stereo.point_cloud(left, right, mask)
+        q1, q2 = (self.pixel_point(points, px) for px in (pixel1, pixel2))
+        mesh, fixed = reconstruct(
+            points,
+            cell=p.cell,
+            target=np.array([q1, q2]),
+            fine_cell=p.fine_cell,
+            fine_width=p.fine_width,
+        )
+        material = Material(p.distance_modulus, p.shape_modulus)
+        self.simulator = Simulator(mesh, fixed, material=material, params=SolverParams())
+        self.x0 = mesh.vertices
+        self.dissection = Dissection(mesh, self.x0, q1, q2)
+        self.objective = ExposureObjective(
+            self.dissection,
+            self.x0,
+            radii=p.radii,
+            ks=p.ks,
+            wedge_increase_deg=p.wedge_increase_deg,
+            wedge_max_deg=p.wedge_max_deg,
+            stretch_gamma=p.stretch_gamma,
+        )
+        self.scene = RaycastScene(mesh, self.x0)
+        self.visible = self.scene.visible_faces(self.camera, mask=mask, stride=p.visibility_stride)
+        self.selection = select_assistance_position(
+            self.simulator, self.x0, self.objective, self.visible, l_min=p.l_min, alpha=p.alpha
+        )
+        if self.assist_point is None:
+            self.assist_face = self.selection.face
+        else:
+            self.assist_face = self._nearest_visible_face(self.assist_point)
+        faces = mesh.surface_faces[self.assist_face]
+        self.assist_point_model = self.x0[faces].mean(axis=0)
+        self.initial_wedge_deg = [_maybe(w) for w in self.objective.initial_wedge_deg]
+        self.x = self.x0
+        self.records = []
+        self.status = "requested"
+        return self.selection
+
+    def pixel_point(self, points: np.ndarray, pixel: ArrayLike) -> np.ndarray:
+        """The world point (3,) m seen at left-image ``pixel`` (row, column): the median depth of
+        the cloud points projecting within 2 px of it, along the pixel's ray."""
+        pixel = np.asarray(pixel, dtype=np.float64).reshape(-1)
+        if pixel.shape != (2,) or not np.all(np.isfinite(pixel)):
+            raise PerceptionError(f"a target pixel must be (row, column), got {pixel}")
+        c = self.stereo.calibration
+        left_from_world = np.linalg.inv(c.world_from_left)
+        rvec, _ = cv2.Rodrigues(left_from_world[:3, :3])
+        uv, _ = cv2.projectPoints(points, rvec, left_from_world[:3, 3], c.K1, c.D1)
+        near = np.linalg.norm(uv.reshape(-1, 2) - pixel[::-1], axis=1) <= 2.0
+        if not near.any():
+            raise PerceptionError(f"no depth at target pixel {pixel.tolist()} (row, column)")
+        depth = (points[near] @ left_from_world[:3, :3].T + left_from_world[:3, 3])[:, 2]
+        origin, direction = self.camera.rays(pixel[None, ::-1])
+        ray = direction[0] / (direction[0] @ c.world_from_left[:3, 2])
+        return origin[0] + ray * float(np.median(depth))
+
+    def _nearest_visible_face(self, point: np.ndarray) -> int:
+        mesh = self.simulator.mesh
+        centroids = self.x0[mesh.surface_faces].mean(axis=1)
+        distance = np.linalg.norm(centroids - point, axis=1)
+        distance[~self.visible] = np.inf
+        return int(np.argmin(distance))
+
+    # -- approach ----------------------------------------------------------------------------
+
+    def approach(self) -> None:
+        """Brings the tool to the assistance face and couples the model there.
+
+        The approach line is the face's outward normal, or the vertical where the normal meets
+        the modelled tissue within ``approach_standoff`` (a wall deep in a narrow groove). The
+        tool moves above the line's start at a safe height (``approach_standoff`` over the
+        highest model vertex), down to ``approach_standoff`` from the face, then along the line
+        in steps of at most ``max_step`` to ``press_depth`` past the modelled surface; the model
+        is coupled and the contact marked on the stream (DESIGN.md §5: no force sensing)."""
+        if self.status != "requested":
+            raise MedicError(f"approach() needs a fresh request(), the assistant is {self.status}")
+        p = self.params
+        surface = self.assist_point_model
+        direction = self._approach_direction(surface, self._face_normal(self.assist_face))
+        start = surface + p.approach_standoff * direction
+        safe_z = self.x0[:, 2].max() + p.approach_standoff
+        here = self.stream.position()
+        self.stream.move_to([here[0], here[1], max(here[2], safe_z)])
+        self.stream.move_to([start[0], start[1], max(start[2], safe_z)])
+        self.stream.move_to(start)
+        travel = p.approach_standoff + p.press_depth
+        n_steps = int(np.ceil(travel / p.max_step))
+        for _ in range(n_steps):
+            self.stream.step(-direction * travel / n_steps)
+        self.simulator.couple(self.assist_face, radius=p.contact_radius, x=self.x0)
+        self.p0 = self.simulator.p0
+        self.surface_tip = surface
+        self.stream.mark_contact(surface)
+        self._controller = p.controller()
+        self.status = "in contact"
+
+    def _approach_direction(self, surface: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """The face normal if the model leaves it free for the standoff, else the vertical."""
+        index = SurfaceIndex(self.simulator.mesh, self.x0)
+        reach = self.params.approach_standoff
+        for direction in (normal, np.array([0.0, 0.0, 1.0])):
+            if not index.segment_hits(surface + 1e-4 * direction, surface + reach * direction):
+                return direction
+        raise GeometryError(
+            "no free approach to the assistance face: both its normal and the vertical meet the "
+            f"tissue within approach_standoff = {reach} m"
+        )
+
+    def _face_normal(self, face: int) -> np.ndarray:
+        a, b, c = self.x0[self.simulator.mesh.surface_faces[face]]
+        n = np.cross(b - a, c - a)
+        return n / np.linalg.norm(n)
+
+    # -- step (Alg. 1 lines 7–14) ---------------------------------------------------------------
+
+    @property
+    def done(self) -> bool:
+        """No more steps will command the arm (converged, stalled, out of steps, or failed)."""
+        return self.status in ("converged", "stalled", "out of steps", "failed")
+
+    def model_position(self) -> np.ndarray:
+        """The model end-effector position p (3,) m from the measured tip."""
+        return self.p0 + (self.stream.measured_position() - self.surface_tip)
+
+    def step(self, left: ArrayLike, right: ArrayLike) -> StepRecord:
+        """One control iteration on a new stereo frame; the command goes out through the stream.
+        A stage that fails on this frame's data holds the arm (no command) and is recorded in
+        the returned record's events; the loop goes on with the next frame."""
+        if self._controller is None or self.done:
+            raise MedicError(f"step() needs a request() and approach() first ({self.status})")
+        record = StepRecord(index=len(self.records), status="held")
+        timings = record.timings_ms
+        start = time.perf_counter()
+        try:
+            self._control_iteration(np.asarray(left), np.asarray(right), record, timings)
+        except (MedicError, ValueError) as error:
+            record.events.append(
+                {"kind": "hold", "error": type(error).__name__, "detail": str(error)}
+            )
+            record.status = "held"
+        timings["total"] = (time.perf_counter() - start) * 1e3
+        self.records.append(record)
+        if record.status in ("converged", "stalled"):
+            self.status = record.status
+        elif len(self.records) >= self.params.steps:
+            self.status = "out of steps"
+        return record
+
+    def _control_iteration(
+        self, left: np.ndarray, right: np.ndarray, record: StepRecord, timings: dict[str, float]
+    ) -> None:
+        p = self.params
+        sim, objective = self.simulator, self.objective
+        with _timed(timings, "perception"):
+            mask = self.segmenter.tissue(left)
+            points = voxel_downsample(
+                self.stereo.point_cloud(left, right, mask), p.registration_voxel
+            )
+        with _timed(timings, "visibility"):
+            self.scene.update(self.x)
+            visible = self.scene.visible_faces(self.camera, mask=mask, stride=p.visibility_stride)
+        with _timed(timings, "registration"):
+            p_model = self.model_position()
+            observation = PointCloudObservation(
+                points,
+                visible,
+                weight=p.registration_weight,
+                max_outer_iterations=p.registration_iterations,
+            )
+            x = sim.solve(self.x, p_model, observation=observation)
+            report, registration = sim.last_report, sim.last_registration_report
+        record.p_model = p_model.tolist()
+        record.solver = {
+            "converged": report.converged,
+            "iterations": report.iterations,
+            "residual": report.residual,
+            "linear_iterations": report.linear_iterations,
+            "factorizations": report.factorizations,
+            "outer_iterations": registration.outer_iterations if registration else 0,
+        }
+        if registration is not None and registration.fell_back:
+            record.fallbacks.append("registration fell back to the model prediction")
+        if not report.converged:
+            raise SolverError(
+                f"the registered solve did not converge (residual {report.residual:.2e})"
+            )
+        self.x = x
+        with _timed(timings, "jacobian"):
+            j_d = self._jacobian(x, p_model, record)
+        with _timed(timings, "objective"):
+            observed = objective.observe(x)
+            error = objective.error(x)
+            jacobian = objective.jacobian(x) @ j_d.reshape(-1, 3)
+        record.wedge_deg = [_maybe(w) for w in observed.wedge_deg]
+        with _timed(timings, "control"):
+            control = self._controller.step(error, jacobian, observed.valid)
+        record.error_rms = control.error_rms
+        record.status = control.status
+        if control.status == "running":
+            with _timed(timings, "command"):
+                self.stream.step(control.dp)
+            record.dp = control.dp.tolist()
+            record.commanded = True
+
+    def _jacobian(self, x: np.ndarray, p_model: np.ndarray, record: StepRecord) -> np.ndarray:
+        """J_d at the registered state from the exact Hessian, or (DESIGN.md §3, the loop only)
+        from the PSD-projected one where the exact one is not positive definite."""
+        try:
+            return self.simulator.jacobian(x, p_model)
+        except SolverError:
+            record.fallbacks.append("J_d from the PSD-projected Hessian (exact one not PD)")
+            return self.simulator.jacobian(x, p_model, curvature="projected")
+
+    def run(self, frames: Callable[[], tuple[np.ndarray, np.ndarray]]) -> list[StepRecord]:
+        """Steps on ``frames()`` until :attr:`done`; returns the records."""
+        while not self.done:
+            self.step(*frames())
+        return self.records
+
+
+@contextmanager
+def _timed(timings: dict[str, float], stage: str) -> Iterator[None]:
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[stage] = (time.perf_counter() - start) * 1e3
+
+
+def _maybe(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
+def _point(value: ArrayLike, name: str) -> np.ndarray:
+    point = np.asarray(value, dtype=np.float64).reshape(-1)
+    if point.shape != (3,) or not np.all(np.isfinite(point)):
+        raise MedicError(f"{name} must be 3 finite numbers (m), got {value}")
+    return point

@@ -1,0 +1,148 @@
+"""One trial of one method on one scene in the simulated world (``medic run``, ``medic demo``).
+
+The operator's request is the scene's target (q1, q2) projected into the first left image (the
+pixels a surgeon would draw). The controller side sees only images, the calibration and the
+arm's measured pose; the world's truth state is read for nothing but the ground-truth events.
+
+Metric (paper §V-A): ρ = blue marker pixels in the final left image / in the first one
+(:func:`medic.perception.segment_marker` on the rendered images); success ρ > 1.25; a trial
+whose first image has fewer than 200 marker pixels is invalid.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from medic.assistant import Assistant, AssistantParams, StepRecord
+from medic.baselines import HingePlan, default_fixed_point
+from medic.psm import Recorder, SafetyLimits
+from medic.scene import Scene
+from medic.world import PhantomWorld
+
+__all__ = ["MIN_MARKER_PIXELS", "SUCCESS_RHO", "run_trial"]
+
+SUCCESS_RHO = 1.25
+"""ρ above which a trial succeeds (paper §V-A)."""
+MIN_MARKER_PIXELS = 200
+"""Fewest marker pixels in the first image for a valid trial (DESIGN.md §7)."""
+HINGE_ANGLE_DEG = 45.0
+"""Total opening of the ``hinge`` baseline (paper §V-A)."""
+
+
+def run_trial(scene: Scene, *, seed: int = 0, out: Path | None = None) -> dict[str, Any]:
+    """Runs ``scene`` with its method and ``seed``; returns the result (and writes
+    ``result.json``, the PSM log and the figures into ``out`` when given)."""
+    world = PhantomWorld(scene, seed=seed)
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+    recorder = None if out is None else Recorder(Path(out) / "psm.jsonl")
+    stream = world.stream(limits=SafetyLimits(max_step=scene.params.max_step), recorder=recorder)
+    method = scene.method.name
+    params = AssistantParams.from_scene(scene)
+    q = np.array([scene.dissection.q1, scene.dissection.q2])
+    assist_point = None
+    if method == "no-aps":
+        fixed = scene.method.fixed_point
+        assist_point = default_fixed_point(*q) if fixed is None else np.asarray(fixed)
+    assistant = Assistant(stream, world.stereo, params=params, assist_point=assist_point)
+    left, right = world.frame()
+    first = left
+    marker_initial = world.marker_pixels(left)
+    uv = world.left_camera.project(q)
+    pixels = uv[:, ::-1]  # (row, column)
+    selection = assistant.request(left, right, pixels[0], pixels[1])
+    assistant.approach()
+    events_seen = len(world.events)
+    if method == "hinge":
+        plan = _hinge_plan(assistant, params)
+        for k in range(1, params.steps + 1):
+            stream.step(plan.displacement(k))
+            left, right = world.frame()
+        assistant.status = "out of steps"
+    else:
+        while not assistant.done:
+            left, right = world.frame()
+            record = assistant.step(left, right)
+            record.events.extend(world.events[events_seen:])
+            events_seen = len(world.events)
+    left, right = world.frame()
+    marker_final = world.marker_pixels(left)
+    stream.close()
+    valid = marker_initial >= MIN_MARKER_PIXELS
+    rho = marker_final / marker_initial if marker_initial else float("nan")
+    records = assistant.records
+    wedges = [r.wedge_mean_deg for r in records if r.wedge_mean_deg is not None]
+    result = {
+        "scene": scene.source,
+        "method": method,
+        "seed": seed,
+        "rho": rho,
+        "success": bool(valid and rho > SUCCESS_RHO),
+        "valid": bool(valid),
+        "marker_pixels_initial": marker_initial,
+        "marker_pixels_final": marker_final,
+        "assist_point": assistant.assist_point_model.tolist(),
+        "assist_face": int(assistant.assist_face),
+        "aps_score": float(selection.score),
+        "steps": len(records) if method != "hinge" else params.steps,
+        "status": assistant.status,
+        "converged": assistant.status == "converged",
+        "wedge_deg_initial": _mean(assistant.initial_wedge_deg),
+        "wedge_deg_final": wedges[-1] if wedges else None,
+        "timings_ms": _median_timings(records),
+        "events": world.events,
+        "records": [r.to_dict() for r in records],
+    }
+    if out is not None:
+        _write(Path(out), result, assistant, first, left)
+    return result
+
+
+def _hinge_plan(assistant: Assistant, params: AssistantParams) -> HingePlan:
+    """The hinge opening from the contact point, turning the way that widens the model's mean
+    wedge (one ±5° trial rotation of the model: no visual feedback)."""
+    q1, q2 = assistant.dissection.points(assistant.x0)
+    start = assistant.stream.measured_position()
+    wedge = {}
+    for sign in (1.0, -1.0):
+        probe = HingePlan(q1, q2, start, angle_deg=5.0, steps=1, sign=sign)
+        p = assistant.p0 + (probe.position(1) - assistant.surface_tip)
+        x = assistant.simulator.solve(assistant.x0, p)
+        wedge[sign] = np.nanmean(assistant.objective.observe(x).wedge_deg)
+    sign = max(wedge, key=wedge.get)
+    return HingePlan(q1, q2, start, angle_deg=HINGE_ANGLE_DEG, steps=params.steps, sign=sign)
+
+
+def _mean(values: list[float | None]) -> float | None:
+    finite = [v for v in values if v is not None]
+    return float(np.mean(finite)) if finite else None
+
+
+def _median_timings(records: list[StepRecord]) -> dict[str, float]:
+    stages = sorted({k for r in records for k in r.timings_ms})
+    return {
+        s: statistics.median(r.timings_ms[s] for r in records if s in r.timings_ms) for s in stages
+    }
+
+
+def _write(out: Path, result: dict[str, Any], assistant: Assistant, first, last) -> None:
+    from medic import report
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "result.json").write_text(json.dumps(result, indent=2))
+    report.marker_outline(out / "before.png", first)
+    report.marker_outline(out / "after.png", last)
+    report.aps_heatmap(
+        out / "aps_heatmap.png",
+        assistant.selection,
+        assistant.simulator.mesh,
+        assistant.x0,
+        assistant.camera,
+        target=assistant.dissection,
+    )
+    report.servo_curves(out / "curves.png", assistant.records)
