@@ -1,29 +1,42 @@
 """The ``medic`` command line."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from medic.cli import main
-from medic.mesh import load
 
 
-def test_demo_writes_an_honest_preview(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path)]) == 0
-    printed = capsys.readouterr().out
-    assert "PREVIEW" in printed
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    steps = summary["steps"]
-    assert [s["step"] for s in steps] == [1, 2, 3, 4, 5]
-    assert all(s["converged"] and s["residual"] <= 1e-10 for s in steps)
-    assert all(s["inverted_tets"] == 0 for s in steps)
-    # Pulling the wall away from the crease opens the groove, monotonically.
-    openings = [summary["initial_opening_deg"]] + [s["opening_deg"] for s in steps]
-    assert summary["initial_opening_deg"] == pytest.approx(45.0, abs=1e-9)
-    assert np.all(np.diff(openings) > 0)
-    pushed = load(tmp_path / "pushed.vtu")
-    assert pushed.n_vertices == summary["mesh"]["vertices"]
+def test_run_writes_the_result_and_figures(tmp_path, capsys):
+    scene = tmp_path / "short.toml"
+    text = (Path(__file__).parents[1] / "scenes" / "p1.toml").read_text()
+    scene.write_text(text.replace("steps = 40", "steps = 3"))
+    assert main(["run", str(scene), "--out", str(tmp_path / "out"), "--seed", "1"]) == 0
+    result = json.loads((tmp_path / "out" / "result.json").read_text())
+    for key in [
+        "rho",
+        "success",
+        "valid",
+        "method",
+        "assist_point",
+        "assist_face",
+        "steps",
+        "wedge_deg_initial",
+        "wedge_deg_final",
+        "timings_ms",
+        "converged",
+        "events",
+    ]:
+        assert key in result
+    assert result["method"] == "medic" and result["seed"] == 1 and result["steps"] == 3
+    assert result["valid"] and np.isfinite(result["rho"])
+    assert result["rho"] == result["marker_pixels_final"] / result["marker_pixels_initial"]
+    assert result["events"][0]["kind"] == "contact"
+    for name in ["before.png", "after.png", "aps_heatmap.png", "curves.png", "psm.jsonl"]:
+        assert (tmp_path / "out" / name).stat().st_size > 0
+    assert "rho =" in capsys.readouterr().out
 
 
 def test_unknown_command_exits_with_usage(capsys):

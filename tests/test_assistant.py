@@ -1,0 +1,90 @@
+"""medic.Assistant (Algorithm 1) on the simulated P1 world: the request's perception and APS,
+the approach, control steps through the command stream only, and held steps on bad data."""
+
+import numpy as np
+import pytest
+
+import medic
+from medic.demo import builtin_scene
+from medic.psm import SafetyLimits
+from medic.world import PhantomWorld
+
+STAGES = {"perception", "visibility", "registration", "jacobian", "objective", "control"}
+
+
+class CountingPSM:
+    """Wraps the world's arm and counts servo_cp calls (the only way a command reaches it)."""
+
+    def __init__(self, psm):
+        self.psm, self.servo_calls = psm, 0
+        self.clock = psm.clock
+
+    def servo_cp(self, pose):
+        self.servo_calls += 1
+        self.psm.servo_cp(pose)
+
+    def __getattr__(self, name):
+        return getattr(self.psm, name)
+
+
+@pytest.fixture(scope="module")
+def session():
+    scene = builtin_scene("p1").with_overrides({"params.steps": 4})
+    world = PhantomWorld(scene, seed=0)
+    arm = CountingPSM(world.psm)
+    stream = medic.psm.CommandStream(arm, clock=world.clock, limits=SafetyLimits())
+    params = medic.AssistantParams.from_scene(scene)
+    assistant = medic.Assistant(stream, world.stereo, params=params)
+    left, right = world.frame()
+    q = np.array([scene.dissection.q1, scene.dissection.q2])
+    pixels = world.left_camera.project(q)[:, ::-1]
+    selection = assistant.request(left, right, *pixels)
+    return world, arm, assistant, selection, q, pixels, (left, right)
+
+
+def test_request_locates_the_target_and_selects_a_visible_face(session):
+    world, arm, assistant, selection, q, pixels, _ = session
+    located = assistant.dissection.points(assistant.x0)
+    # Within the 2 mm the target may lie off the surface (stereo rounds the crease by ~1 mm).
+    assert np.linalg.norm(located - q, axis=1).max() < 2e-3
+    assert assistant.visible[selection.face]
+    assert np.allclose(np.nanmean(assistant.initial_wedge_deg), 45.0, atol=10.0)
+    assert arm.servo_calls == 0  # perception and APS do not move the arm
+
+
+def test_approach_then_steps_command_only_through_the_stream(session):
+    world, arm, assistant, *_ = session
+    assistant.approach()
+    assert world.in_contact, "the tool reached the truth tissue"
+    assert assistant.status == "in contact"
+    for _ in range(3):
+        before = arm.servo_calls
+        record = assistant.step(*world.frame())
+        assert STAGES <= set(record.timings_ms)
+        assert np.linalg.norm(record.dp) <= assistant.params.max_step
+        assert record.commanded == (arm.servo_calls > before)
+        assert record.error_rms is not None and np.isfinite(record.error_rms)
+        assert record.solver["converged"]
+    assert [r.index for r in assistant.records] == [0, 1, 2]
+
+
+def test_a_frame_without_tissue_holds_the_arm_and_is_recorded(session):
+    world, arm, assistant, *_ = session
+    black = np.zeros((480, 640, 3), dtype=np.uint8)
+    before = arm.servo_calls
+    record = assistant.step(black, black)
+    assert arm.servo_calls == before
+    assert record.status == "held" and not record.commanded
+    assert record.events[0]["kind"] == "hold"
+    assert record.events[0]["error"] == "PerceptionError"
+    assert assistant.status == "out of steps"  # the fourth of four steps
+    assert assistant.done
+    with pytest.raises(medic.MedicError):
+        assistant.step(black, black)
+
+
+def test_a_pixel_without_depth_is_a_perception_error(session):
+    world, arm, assistant, selection, q, pixels, (left, right) = session
+    points = world.stereo.point_cloud(left, right)
+    with pytest.raises(medic.PerceptionError, match="no depth"):
+        assistant.pixel_point(points, [-50.0, -50.0])
