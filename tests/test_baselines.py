@@ -39,7 +39,8 @@ def test_voxel_downsample_matches_a_brute_force_per_voxel_mean():
     out = voxel_downsample(points, voxel)
     finite = points[np.all(np.isfinite(points), axis=1)]
     groups = {}
-    for p, key in zip(finite, map(tuple, np.floor((finite - finite.min(0)) / voxel).astype(int))):
+    keys = map(tuple, np.floor((finite - finite.min(0)) / voxel).astype(int))
+    for p, key in zip(finite, keys, strict=True):
         groups.setdefault(key, []).append(p)
     expected = np.array([np.mean(groups[k], axis=0) for k in sorted(groups)])
     assert out.shape == expected.shape

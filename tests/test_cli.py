@@ -1,6 +1,8 @@
 """The ``medic`` command line."""
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -48,3 +50,13 @@ def test_unknown_command_exits_with_usage(capsys):
 def test_replay_is_wired_into_the_cli(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "missing.jsonl")]) == 2
     assert "medic replay" in capsys.readouterr().err
+
+
+def test_the_teleop_example_runs_against_the_simulated_world():
+    example = Path(__file__).parents[1] / "examples" / "teleop_loop.py"
+    assert len(example.read_text().splitlines()) <= 40
+    done = subprocess.run(
+        [sys.executable, str(example), "--steps", "2"], capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    assert "final status: out of steps" in done.stdout or "final status: stalled" in done.stdout

@@ -41,6 +41,7 @@ from medic._core import (
     Simulator,
     SolverError,
     SolverParams,
+    TetMesh,
     select_assistance_position,
 )
 from medic.contact import SurfaceIndex
@@ -69,6 +70,8 @@ class AssistantParams:
     damping: float = 0.05
     max_step: float = 0.8e-3
     steps: int = 40
+    stall_steps: int = 6
+    """Steps without progress that end the servoing as stalled."""
     registration_weight: float = 1.0
     registration_iterations: int = 3
     """Outer (correspondence) iterations per registered solve; each frame continues from the
@@ -122,6 +125,7 @@ class AssistantParams:
             weights=self.weights,
             damping=self.damping,
             max_step=self.max_step,
+            stall_steps=self.stall_steps,
         )
 
 
@@ -207,11 +211,19 @@ class Assistant:
     # -- request (Alg. 1 lines 1–5) ------------------------------------------------------------
 
     def request(
-        self, left: ArrayLike, right: ArrayLike, pixel1: ArrayLike, pixel2: ArrayLike
+        self,
+        left: ArrayLike,
+        right: ArrayLike,
+        pixel1: ArrayLike,
+        pixel2: ArrayLike,
+        *,
+        model: tuple[TetMesh, ArrayLike] | None = None,
     ) -> Selection:
         """Starts assistance for the target drawn on the left image from ``pixel1`` to
-        ``pixel2`` ((row, column) px): reconstructs the tissue model refined across the target,
-        anchors the target and the objective in it, and selects the assistance position.
+        ``pixel2`` ((row, column) px): reconstructs the tissue model refined across the target
+        (or takes ``model`` = (mesh, fixed vertex ids), e.g. from :func:`medic.mesh.load`, in
+        the world frame), anchors the target and the objective in it, and selects the
+        assistance position.
 
         Raises:
             PerceptionError: no tissue, no points, or a target pixel with no depth.
@@ -221,13 +233,16 @@ class Assistant:
         mask = self.segmenter.tissue(np.asarray(left))
         points = self.stereo.point_cloud(left, right, mask)
         q1, q2 = (self.pixel_point(points, px) for px in (pixel1, pixel2))
-        mesh, fixed = reconstruct(
-            points,
-            cell=p.cell,
-            target=np.array([q1, q2]),
-            fine_cell=p.fine_cell,
-            fine_width=p.fine_width,
-        )
+        if model is None:
+            mesh, fixed = reconstruct(
+                points,
+                cell=p.cell,
+                target=np.array([q1, q2]),
+                fine_cell=p.fine_cell,
+                fine_width=p.fine_width,
+            )
+        else:
+            mesh, fixed = model
         material = Material(p.distance_modulus, p.shape_modulus)
         self.simulator = Simulator(mesh, fixed, material=material, params=SolverParams())
         self.x0 = mesh.vertices
