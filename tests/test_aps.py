@@ -228,3 +228,25 @@ def test_bad_inputs(scene, visible):
     other = Scene(65.0)
     with pytest.raises(medic.ParameterError, match="different mesh"):
         medic.select_assistance_position(sim, x, other.objective, visible)
+
+
+def test_clearance_excludes_faces_the_tool_cannot_press(scene, visible, selection):
+    """With a 10 mm clearance, faces whose outward normal meets the tissue sooner (walls deep in
+    the groove) are excluded with their reason; the trimesh ray cast (Embree) along the same
+    normals agrees on which are blocked."""
+    import trimesh
+
+    clear = medic.select_assistance_position(
+        scene.sim, scene.x, scene.objective, visible, clearance=0.01
+    )
+    blocked = np.array([r is not None and r.startswith("approach blocked") for r in clear.reasons])
+    assert blocked.any() and not blocked[clear.face]
+    faces = scene.mesh.surface_faces
+    surface = trimesh.Trimesh(scene.x, faces, process=False)
+    candidates = np.flatnonzero(np.isfinite(selection.scores) | blocked)
+    normals = surface.face_normals[candidates]
+    origins = scene.centroids()[candidates] + 1e-7 * normals
+    locations, rays, _ = surface.ray.intersects_location(origins, normals, multiple_hits=False)
+    distance = np.full(len(candidates), np.inf)
+    distance[rays] = np.linalg.norm(locations - origins[rays], axis=1)
+    assert np.array_equal(blocked[candidates], distance < 0.01)

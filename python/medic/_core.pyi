@@ -430,6 +430,7 @@ def select_assistance_position(
     *,
     l_min: float = 0.005,
     alpha: float = 0.1,
+    clearance: float = 0.0,
 ) -> Selection: ...
 
 # --- registration (medic_core::registration) ---

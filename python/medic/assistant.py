@@ -72,6 +72,10 @@ class AssistantParams:
     steps: int = 40
     stall_steps: int = 6
     """Steps without progress that end the servoing as stalled."""
+    friction_cone: float | None = 0.5
+    """Tangential/normal ratio of the displacement since contact that steps keep within (None:
+    no limit, the paper's rigid coupling): a pushed contact slips outside its friction cone."""
+    """Steps without progress that end the servoing as stalled."""
     registration_weight: float = 1.0
     registration_iterations: int = 3
     """Outer (correspondence) iterations per registered solve; each frame continues from the
@@ -80,6 +84,8 @@ class AssistantParams:
     """The cloud is thinned to one point per voxel of this edge (m) before registration."""
     press_depth: float = 0.001
     approach_standoff: float = 0.01
+    """Stand-off (m) before the approach along the normal; also the clearance APS requires
+    along a candidate's normal (a face the tool cannot press is not a candidate)."""
     contact_radius: float | None = None
     cell: float = 0.005
     fine_cell: float = 0.0015
@@ -109,6 +115,7 @@ class AssistantParams:
             registration_weight=p.registration_weight,
             press_depth=p.press_depth,
             approach_standoff=p.approach_standoff,
+            friction_cone=p.friction_cone,
             contact_radius=p.contact_radius,
             cell=phantom.cell,
             fine_cell=phantom.fine_cell,
@@ -259,7 +266,13 @@ class Assistant:
         self.scene = RaycastScene(mesh, self.x0)
         self.visible = self.scene.visible_faces(self.camera, mask=mask, stride=p.visibility_stride)
         self.selection = select_assistance_position(
-            self.simulator, self.x0, self.objective, self.visible, l_min=p.l_min, alpha=p.alpha
+            self.simulator,
+            self.x0,
+            self.objective,
+            self.visible,
+            l_min=p.l_min,
+            alpha=p.alpha,
+            clearance=p.approach_standoff,
         )
         if self.assist_point is None:
             self.assist_face = self.selection.face
@@ -326,6 +339,7 @@ class Assistant:
             self.stream.step(-direction * travel / n_steps)
         self.simulator.couple(self.assist_face, radius=p.contact_radius, x=self.x0)
         self.p0 = self.simulator.p0
+        self.contact_normal = direction
         self.surface_tip = surface
         self.stream.mark_contact(surface)
         self._controller = p.controller()
@@ -434,10 +448,33 @@ class Assistant:
         record.error_rms = control.error_rms
         record.status = control.status
         if control.status == "running":
+            dp = self._inside_friction_cone(p_model, control.dp, record)
             with _timed(timings, "command"):
-                self.stream.step(control.dp)
-            record.dp = control.dp.tolist()
+                self.stream.step(dp)
+            record.dp = dp.tolist()
             record.commanded = True
+
+    def _inside_friction_cone(
+        self, p_model: np.ndarray, dp: np.ndarray, record: StepRecord
+    ) -> np.ndarray:
+        """Δp with extra press along the contact normal where the displacement since contact
+        would leave the cone |tangential| ≤ friction_cone · press (beyond the paper: a pushed,
+        not grasped, contact slips outside its friction cone); then clamped to max_step."""
+        mu = self.params.friction_cone
+        if mu is None:
+            return dp
+        d = p_model + dp - self.p0
+        press = -(d @ self.contact_normal)
+        tangential = np.linalg.norm(d + press * self.contact_normal)
+        if tangential <= mu * press:
+            return dp
+        extra = tangential / mu - press
+        adjusted = dp - extra * self.contact_normal
+        norm = np.linalg.norm(adjusted)
+        if norm > self.params.max_step:
+            adjusted *= self.params.max_step * (1 - 1e-12) / norm
+        record.fallbacks.append(f"pressed {extra * 1e3:.2f} mm more to stay in the friction cone")
+        return adjusted
 
     def _jacobian(self, x: np.ndarray, p_model: np.ndarray, record: StepRecord) -> np.ndarray:
         """J_d at the registered state from the exact Hessian, or (DESIGN.md §3, the loop only)

@@ -503,7 +503,11 @@ class ParamsSpec(_Spec):
     press_depth: float = _key(0.001, _number(">= 0"))
     """Press past the modelled surface at contact (m)."""
     approach_standoff: float = _key(0.01, _number("> 0"))
-    """Stand-off before the normal approach (m)."""
+    """Stand-off before the normal approach (m); also the clearance APS requires along a
+    candidate's normal."""
+    friction_cone: float = _key(0.5, _number("> 0"))
+    """Largest tangential/normal ratio of the tool's displacement since contact (the loop
+    presses deeper to stay within it); a large value leaves the paper's rigid coupling."""
     contact_radius: float | None = _key(None, _number("> 0"))
     """Radius of the coupled patch (m); ``None``: the touched face alone."""
 

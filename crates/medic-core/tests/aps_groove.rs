@@ -254,6 +254,21 @@ fn larger_l_min_excludes_more_and_bad_inputs_are_rejected() {
     );
     let distance = segment_distance(&wide.point, &s.target[0], &s.target[1]);
     assert!(distance >= 0.012);
+    // A 10 mm clearance excludes the walls deep in the groove, never the choice it makes.
+    let clear = ApsParams {
+        clearance: 0.01,
+        ..ApsParams::default()
+    };
+    let open =
+        select_assistance_position(&s.simulator, &s.x, &s.objective, &visible, &clear).unwrap();
+    let blocked = open
+        .exclusions
+        .iter()
+        .filter(|e| matches!(e, Some(Exclusion::Blocked { .. })))
+        .count();
+    assert!(blocked > 0);
+    assert!(open.exclusions[open.face].is_none());
+    println!("a 10 mm clearance excludes {blocked} faces as blocked");
     // Faces touching the attachment are never candidates.
     for (f, face) in s.mesh.surface_faces().iter().enumerate() {
         let touches = face.iter().any(|&v| s.simulator.boundary().is_fixed(v));

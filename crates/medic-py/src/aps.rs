@@ -158,9 +158,12 @@ impl PySelection {
 /// APS (paper Eq. 15) at state `x` (N, 3) m of `simulator`'s tissue for the request
 /// `objective`, among the faces `visible` (F,) bool: every admissible face's J_avg from one
 /// factorization and selected inversion of H0, its score M, and the argmax. Candidates must be
-/// at least `l_min` m from the target segment; `alpha` weighs the shear term.
+/// at least `l_min` m from the target segment; `alpha` weighs the shear term; with `clearance`
+/// > 0 (m), faces whose outward normal meets the tissue closer than that cannot be approached
+/// and are excluded ("approach blocked by the tissue").
 #[pyfunction]
-#[pyo3(signature = (simulator, x, objective, visible, *, l_min = 5e-3, alpha = 0.1))]
+#[pyo3(signature = (simulator, x, objective, visible, *, l_min = 5e-3, alpha = 0.1, clearance = 0.0))]
+#[allow(clippy::too_many_arguments)] // a Python function with keyword arguments
 fn select_assistance_position(
     py: Python<'_>,
     simulator: PyRef<'_, PySimulator>,
@@ -169,10 +172,15 @@ fn select_assistance_position(
     visible: &Bound<'_, PyAny>,
     l_min: f64,
     alpha: f64,
+    clearance: f64,
 ) -> PyResult<PySelection> {
     let x = arrays::points(x, "x", Arg::Parameter)?;
     let visible = arrays::face_mask(visible, "visible", Arg::Parameter)?;
-    let params = ApsParams { l_min, alpha };
+    let params = ApsParams {
+        l_min,
+        alpha,
+        clearance,
+    };
     let sim = &simulator.inner;
     let objective = &objective.inner;
     let inner = detached(py, || {

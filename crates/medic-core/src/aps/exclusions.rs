@@ -1,12 +1,15 @@
 //! The constraints of paper Eq. 15 on the candidate set (all surface-face centroids): the face
 //! must be camera-visible and at least l_min from the dissection segment; beyond the paper, a
 //! face touching an attachment vertex cannot be coupled rigidly (that vertex is fixed), and a
-//! face whose Jacobian cannot be formed is dropped with the reason.
+//! face whose Jacobian cannot be formed is dropped with the reason, and a face whose outward
+//! normal meets the tissue within a clearance cannot be approached and pressed by the tool
+//! (a unilateral frictional contact pushed far off its normal slips).
 use std::fmt;
 
 use nalgebra::Vector3;
 
 use crate::mesh::TetMesh;
+use crate::raycast::{RaycastError, RaycastScene};
 
 /// Why a face is not a candidate.
 #[derive(Debug, Clone, PartialEq)]
@@ -22,6 +25,13 @@ pub enum Exclusion {
         /// l_min (m).
         l_min: f64,
     },
+    /// The outward normal from the centroid meets the surface within the clearance.
+    Blocked {
+        /// Distance (m) from the centroid to the surface along the normal.
+        distance: f64,
+        /// The clearance (m).
+        clearance: f64,
+    },
     /// J_avg could not be formed (B H₀⁻¹ Bᵀ not positive definite, or not finite).
     JacobianFailed(String),
 }
@@ -34,6 +44,7 @@ impl Exclusion {
             Exclusion::TouchesFixed => "touches a fixed vertex",
             Exclusion::NotVisible => "not visible",
             Exclusion::NearTarget { .. } => "closer than l_min to the target segment",
+            Exclusion::Blocked { .. } => "approach blocked by the tissue",
             Exclusion::JacobianFailed(_) => "Jacobian failed",
         }
     }
@@ -48,6 +59,16 @@ impl fmt::Display for Exclusion {
                 self.label(),
                 distance * 1e3,
                 l_min * 1e3
+            ),
+            Exclusion::Blocked {
+                distance,
+                clearance,
+            } => write!(
+                f,
+                "{} ({:.2} mm along the normal < {:.2} mm)",
+                self.label(),
+                distance * 1e3,
+                clearance * 1e3
             ),
             Exclusion::JacobianFailed(detail) => write!(f, "{}: {detail}", self.label()),
             _ => f.write_str(self.label()),
@@ -94,6 +115,45 @@ pub fn exclusions(
         })
         .collect()
 }
+
+/// Marks every still-admissible face of `mesh` at state `x` (m) whose outward normal, cast
+/// from its centroid, meets the surface within `clearance` (m) as [`Exclusion::Blocked`].
+///
+/// # Errors
+/// [`RaycastError::InvalidState`] for a malformed `x`.
+pub fn exclude_blocked(
+    mesh: &TetMesh,
+    x: &[Vector3<f64>],
+    clearance: f64,
+    excluded: &mut [Option<Exclusion>],
+) -> Result<(), RaycastError> {
+    if clearance <= 0.0 {
+        return Ok(());
+    }
+    let scene = RaycastScene::with_state(mesh, x)?;
+    for (f, reason) in excluded.iter_mut().enumerate() {
+        if reason.is_some() {
+            continue;
+        }
+        let normal = scene.normal(f);
+        let centroid = scene.point(f, &[1.0 / 3.0; 3]);
+        // Start a hair off the face so the ray does not report the face itself.
+        let start = centroid + normal * OFFSET;
+        if let Some(hit) = scene.cast(&start, &normal) {
+            let distance = hit.t + OFFSET;
+            if distance < clearance {
+                *reason = Some(Exclusion::Blocked {
+                    distance,
+                    clearance,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// How far (m) off its face a blocked-approach ray starts.
+const OFFSET: f64 = 1e-7;
 
 #[cfg(test)]
 mod tests {
@@ -167,5 +227,45 @@ mod tests {
             text,
             "closer than l_min to the target segment (1.00 mm < 5.00 mm)"
         );
+    }
+
+    #[test]
+    fn blocked_approaches_match_the_opposite_wall_analytically() {
+        // The 45° groove: the right wall's normal n = (−cos 22.5°, 0, sin 22.5°) meets the left
+        // wall (through the crease, normal (cos 22.5°, 0, sin 22.5°)) at a distance given by
+        // the ray–plane formula; top faces (normal +z) are never blocked.
+        let phantom = crate::mesh::groove_phantom(45.0, [0.08, 0.05, 0.03], 0.015, 0.005).unwrap();
+        let (mesh, crease) = (phantom.mesh, phantom.crease);
+        let x = mesh.vertices().to_vec();
+        let clearance = 0.01;
+        let mut excluded = vec![None; mesh.surface_faces().len()];
+        exclude_blocked(&mesh, &x, clearance, &mut excluded).unwrap();
+        let half = 22.5f64.to_radians();
+        let left_normal = Vector3::new(half.cos(), 0.0, half.sin());
+        let c0 = crease[0];
+        let mut checked = 0;
+        for (f, face) in mesh.surface_faces().iter().enumerate() {
+            let corners = face.map(|v| x[v]);
+            let centroid = (corners[0] + corners[1] + corners[2]) / 3.0;
+            let n = (corners[1] - corners[0])
+                .cross(&(corners[2] - corners[0]))
+                .normalize();
+            if n.z > 1.0 - 1e-12 {
+                assert!(excluded[f].is_none(), "top face {f} blocked");
+            }
+            let right_wall = (n.x + half.cos()).abs() < 1e-9 && centroid.x > c0.x;
+            if right_wall {
+                let t = -(centroid - c0).dot(&left_normal) / n.dot(&left_normal);
+                match &excluded[f] {
+                    Some(Exclusion::Blocked { distance, .. }) => {
+                        assert_relative_eq!(*distance, t, epsilon = 1e-9);
+                        checked += 1;
+                    }
+                    None => assert!(t >= clearance - 1e-9, "face {f}: wall {t} m away"),
+                    other => panic!("face {f}: {other:?}"),
+                }
+            }
+        }
+        assert!(checked > 0, "some right-wall faces are blocked");
     }
 }

@@ -14,6 +14,6 @@ mod selection;
 
 pub use candidates::{CandidateJacobians, ShareTimings};
 pub use error::ApsError;
-pub use exclusions::{exclusions, segment_distance, Exclusion};
+pub use exclusions::{exclude_blocked, exclusions, segment_distance, Exclusion};
 pub use scoring::{score, singular_decomposition, CandidateScore, SingularDecomposition};
 pub use selection::{select_assistance_position, ApsParams, ApsTimings, Selection};

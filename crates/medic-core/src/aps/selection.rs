@@ -7,7 +7,9 @@ use std::time::Instant;
 use nalgebra::{Matrix2x3, Vector3};
 use rayon::prelude::*;
 
-use super::{exclusions, score, ApsError, CandidateJacobians, CandidateScore, Exclusion};
+use super::{
+    exclude_blocked, exclusions, score, ApsError, CandidateJacobians, CandidateScore, Exclusion,
+};
 use crate::dynamics::Simulator;
 use crate::exposure::ExposureObjective;
 
@@ -18,25 +20,33 @@ pub struct ApsParams {
     pub l_min: f64,
     /// α (dimensionless): weight of the shear term in M.
     pub alpha: f64,
+    /// Clearance (m) the outward normal of a candidate must have before it meets the tissue,
+    /// so the tool can approach and press it (beyond the paper); 0 disables the test.
+    pub clearance: f64,
 }
 
 impl Default for ApsParams {
-    /// l_min = 5 mm, α = 0.1.
+    /// l_min = 5 mm, α = 0.1, clearance 0 (the paper's candidate set).
     fn default() -> Self {
         Self {
             l_min: 5e-3,
             alpha: 0.1,
+            clearance: 0.0,
         }
     }
 }
 
 impl ApsParams {
-    /// Checks the ranges: l_min and α finite and ≥ 0.
+    /// Checks the ranges: l_min, α and the clearance finite and ≥ 0.
     ///
     /// # Errors
     /// [`ApsError::InvalidParameter`] naming the bad value.
     pub fn validate(&self) -> Result<(), ApsError> {
-        for (name, value) in [("l_min", self.l_min), ("alpha", self.alpha)] {
+        for (name, value) in [
+            ("l_min", self.l_min),
+            ("alpha", self.alpha),
+            ("clearance", self.clearance),
+        ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(ApsError::InvalidParameter(format!(
                     "{name} must be finite and >= 0, got {value}"
@@ -149,6 +159,8 @@ pub fn select_assistance_position(
         &target,
         params.l_min,
     );
+    exclude_blocked(mesh, x, params.clearance, &mut excluded)
+        .map_err(|e| ApsError::InvalidInput(e.to_string()))?;
     if excluded.iter().all(Option::is_some) {
         return Err(ApsError::NoCandidate(summary(&excluded)));
     }
