@@ -37,6 +37,8 @@ from medic._core import (
     PerceptionError,
     PointCloudObservation,
     RaycastScene,
+    RobotError,
+    SafetyViolation,
     Selection,
     Simulator,
     SolverError,
@@ -93,6 +95,13 @@ class AssistantParams:
     distance_modulus: float = 5e3
     shape_modulus: float = 5e3
     visibility_stride: int = 4
+    max_held_frames: int = 10
+    max_nan_fraction: float = 0.5
+    """A cloud with more than this fraction of non-finite points is taken as corrupt."""
+    """Held frames in a row (missing or bad data) after which the loop ends as "failed"."""
+    divergence_factor: float = 2.0
+    """A registered solve whose total energy exceeds this multiple of the last one's is taken
+    as diverged (bad data) and the step is held."""
 
     @classmethod
     def from_scene(cls, scene: Any) -> AssistantParams:
@@ -343,6 +352,8 @@ class Assistant:
         self.surface_tip = surface
         self.stream.mark_contact(surface)
         self._controller = p.controller()
+        self._held_in_a_row = 0
+        self._registration_energy: float | None = None
         self.status = "in contact"
 
     def _approach_direction(self, surface: np.ndarray, normal: np.ndarray) -> np.ndarray:
@@ -366,35 +377,55 @@ class Assistant:
 
     @property
     def done(self) -> bool:
-        """No more steps will command the arm (converged, stalled, out of steps, or failed)."""
-        return self.status in ("converged", "stalled", "out of steps", "failed")
+        """No more steps will command the arm: converged, stalled, out of steps, failed (too
+        many held frames) or robot fault."""
+        return self.status in ("converged", "stalled", "out of steps", "failed", "robot fault")
 
     def model_position(self) -> np.ndarray:
         """The model end-effector position p (3,) m from the measured tip."""
         return self.p0 + (self.stream.measured_position() - self.surface_tip)
 
-    def step(self, left: ArrayLike, right: ArrayLike) -> StepRecord:
+    def step(self, left: ArrayLike | None, right: ArrayLike | None) -> StepRecord:
         """One control iteration on a new stereo frame; the command goes out through the stream.
-        A stage that fails on this frame's data holds the arm (no command) and is recorded in
-        the returned record's events; the loop goes on with the next frame."""
+
+        Faults never raise out of here (DESIGN.md §6): a frame that is missing (None) or whose
+        data fails a stage — no tissue, no disparity, no usable points, a registration whose
+        energy jumps, a solve that does not converge — holds the arm for this frame (no
+        command; the stream's watchdog is told the loop is alive), is recorded in the returned
+        record's events, and the loop goes on with the next frame; after
+        ``max_held_frames`` held frames in a row it ends as "failed". An arm fault or a safety
+        refusal ends it at once as "robot fault" (the stream stays held; resuming is the
+        operator's decision).
+        """
         if self._controller is None or self.done:
             raise MedicError(f"step() needs a request() and approach() first ({self.status})")
         record = StepRecord(index=len(self.records), status="held")
         timings = record.timings_ms
         start = time.perf_counter()
         try:
+            if left is None or right is None:
+                raise PerceptionError("no frame from the camera")
             self._control_iteration(np.asarray(left), np.asarray(right), record, timings)
+        except (RobotError, SafetyViolation) as error:
+            record.events.append(_hold_event(error))
+            self.status = "robot fault"
         except (MedicError, ValueError) as error:
-            record.events.append(
-                {"kind": "hold", "error": type(error).__name__, "detail": str(error)}
-            )
+            record.events.append(_hold_event(error))
             record.status = "held"
         timings["total"] = (time.perf_counter() - start) * 1e3
         self.records.append(record)
+        self._held_in_a_row = 0 if record.status != "held" else self._held_in_a_row + 1
+        if self.done:
+            return record
         if record.status in ("converged", "stalled"):
             self.status = record.status
+        elif self._held_in_a_row >= self.params.max_held_frames:
+            record.events.append({"kind": "failed", "held_frames": self._held_in_a_row})
+            self.status = "failed"
         elif len(self.records) >= self.params.steps:
             self.status = "out of steps"
+        if record.status == "held" and not self.stream.held:
+            self.stream.heartbeat()
         return record
 
     def _control_iteration(
@@ -404,9 +435,8 @@ class Assistant:
         sim, objective = self.simulator, self.objective
         with _timed(timings, "perception"):
             mask = self.segmenter.tissue(left)
-            points = voxel_downsample(
-                self.stereo.point_cloud(left, right, mask), p.registration_voxel
-            )
+            points = self._finite_cloud(self.stereo.point_cloud(left, right, mask), record)
+            points = voxel_downsample(points, p.registration_voxel)
         with _timed(timings, "visibility"):
             self.scene.update(self.x)
             visible = self.scene.visible_faces(self.camera, mask=mask, stride=p.visibility_stride)
@@ -429,12 +459,21 @@ class Assistant:
             "factorizations": report.factorizations,
             "outer_iterations": registration.outer_iterations if registration else 0,
         }
-        if registration is not None and registration.fell_back:
-            record.fallbacks.append("registration fell back to the model prediction")
+        if registration is None or registration.fell_back:
+            raise PerceptionError("no usable cloud point: registration fell back to the model")
         if not report.converged:
             raise SolverError(
                 f"the registered solve did not converge (residual {report.residual:.2e})"
             )
+        energy = float(registration.total_energy[-1])
+        if self._registration_energy is not None and energy > (
+            self.params.divergence_factor * self._registration_energy
+        ):
+            raise SolverError(
+                f"registration diverged: total energy {energy:.3e} J after "
+                f"{self._registration_energy:.3e} J (more than ×{self.params.divergence_factor})"
+            )
+        self._registration_energy = energy
         self.x = x
         with _timed(timings, "jacobian"):
             j_d = self._jacobian(x, p_model, record)
@@ -476,6 +515,18 @@ class Assistant:
         record.fallbacks.append(f"pressed {extra * 1e3:.2f} mm more to stay in the friction cone")
         return adjusted
 
+    def _finite_cloud(self, points: np.ndarray, record: StepRecord) -> np.ndarray:
+        """The finite rows of the cloud; a frame where more than ``max_nan_fraction`` of them
+        are not finite is corrupt (PerceptionError)."""
+        points = np.asarray(points, dtype=np.float64)
+        finite = np.all(np.isfinite(points), axis=1) if points.size else np.zeros(0, bool)
+        bad = int(len(points) - finite.sum())
+        if bad and bad > self.params.max_nan_fraction * len(points):
+            raise PerceptionError(f"corrupt cloud: {bad} of {len(points)} points not finite")
+        if bad:
+            record.events.append({"kind": "dropped points", "count": bad})
+        return points[finite]
+
     def _jacobian(self, x: np.ndarray, p_model: np.ndarray, record: StepRecord) -> np.ndarray:
         """J_d at the registered state from the exact Hessian, or (DESIGN.md §3, the loop only)
         from the PSD-projected one where the exact one is not positive definite."""
@@ -499,6 +550,10 @@ def _timed(timings: dict[str, float], stage: str) -> Iterator[None]:
         yield
     finally:
         timings[stage] = (time.perf_counter() - start) * 1e3
+
+
+def _hold_event(error: Exception) -> dict[str, Any]:
+    return {"kind": "hold", "error": type(error).__name__, "detail": str(error)}
 
 
 def _maybe(value: float) -> float | None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from typing import Any, NoReturn
 
 import numpy as np
@@ -151,8 +152,14 @@ class CommandStream:
             return self._pose(self._p_base)
 
     def measured_position(self) -> np.ndarray:
-        """World-frame position (m) of the arm's measured tip."""
-        return self._to_world(self.psm.measured_cp()[:3, 3])
+        """World-frame position (m) of the arm's measured tip.
+
+        Raises:
+            RobotError: the arm failed or timed out (the arm is held).
+        """
+        with self._lock:
+            pose = self._arm(self.psm.measured_cp, {"op": "measured_position"})
+        return self._to_world(as_pose(pose, "measured_cp")[:3, 3])
 
     # -- commands ----------------------------------------------------------------------------
 
@@ -413,10 +420,7 @@ class CommandStream:
             if violation is not None:
                 self._refuse(violation, request)
             pose = self._pose(p_base)
-            try:
-                self.psm.servo_cp(pose)
-            except RobotError as exc:
-                self._fault(exc, request)
+            self._arm(lambda: self.psm.servo_cp(pose), request)
             self._p_base = np.array(p_base, dtype=float)
             self._last_send = now
             self._last_activity = now
@@ -426,19 +430,13 @@ class CommandStream:
                 self._measure(request)
 
     def _measure(self, request: dict[str, Any]) -> None:
-        try:
-            pose, stamp = self.psm.measured_cp_stamped()
-        except RobotError as exc:
-            self._fault(exc, request)
+        pose, stamp = self._arm(self.psm.measured_cp_stamped, request)
         self._record("measurement", pose=pose, stamp=stamp, p_world=self._to_world(pose[:3, 3]))
 
     def _ensure_synced(self, request: dict[str, Any]) -> None:
         if self._synced:
             return
-        try:
-            pose = as_pose(self.psm.setpoint_cp(), "setpoint_cp")
-        except RobotError as exc:
-            self._fault(exc, request)
+        pose = as_pose(self._arm(self.psm.setpoint_cp, request), "setpoint_cp")
         self._rotation = pose[:3, :3].copy()
         self._p_base = pose[:3, 3].copy()
         self._synced = True
@@ -465,6 +463,15 @@ class CommandStream:
             self._record("fault", error=str(exc), during="hold")
             raise
         self._record("command", op="hold", reason=reason)
+
+    def _arm(self, call: Callable[[], Any], request: dict[str, Any]) -> Any:
+        """``call()`` on the arm; a RobotError or a TimeoutError (as a RobotError) is a fault."""
+        try:
+            return call()
+        except RobotError as exc:
+            self._fault(exc, request)
+        except TimeoutError as exc:
+            self._fault(RobotError(f"the arm timed out: {exc}"), request)
 
     def _fault(self, error: RobotError, request: dict[str, Any]) -> NoReturn:
         """Record an arm failure, hold, latch, re-raise."""
