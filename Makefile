@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 export CARGO_TARGET_DIR ?= $(CURDIR)/target
 DEMO_OUT ?= out/demo
 
-.PHONY: demo test lint develop bench
+.PHONY: demo test lint develop bench fuzz
 
 $(BIN)/maturin:
 	python3 -m venv $(VENV)
@@ -39,3 +39,13 @@ bench: $(BIN)/maturin
 	$(BIN)/python benchmarks/aps.py
 	$(BIN)/python benchmarks/registration.py
 	$(BIN)/python benchmarks/perception.py
+
+# cargo fuzz (nightly toolchain, `cargo install cargo-fuzz`): each target of fuzz/ for
+# FUZZ_SECONDS, growing its corpus in fuzz/corpus/<target>.
+FUZZ_SECONDS ?= 120
+FUZZ_TARGETS := tet_mesh objective controller
+fuzz:
+	for target in $(FUZZ_TARGETS); do \
+		cargo +nightly fuzz run $$target -- -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
+			|| exit 1; \
+	done

@@ -2,6 +2,8 @@
 dtypes and values passed to the core either work or raise an exception of the medic tree —
 never a crash, a panic, a foreign exception type, or NaN in a result."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -11,6 +13,7 @@ from hypothesis.extra import numpy as hnp
 import medic
 from medic.mesh import bottom_vertices, box
 
+_P1 = Path(__file__).parents[1] / "scenes" / "p1.toml"
 SETTINGS = settings(
     max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
@@ -105,3 +108,54 @@ def test_point_cloud_observation_accepts_or_raises(simulator, points, visible):
 def test_camera_rejects_non_real_intrinsics(bad):
     with pytest.raises(medic.GeometryError, match="K must hold real numbers"):
         medic.Camera(bad, 640, 480, np.eye(4))
+
+
+TOML_VALUES = st.recursive(
+    st.one_of(
+        st.none(),
+        st.booleans(),
+        st.integers(-3, 100),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.text(max_size=6),
+    ),
+    lambda inner: st.lists(inner, max_size=5),
+    max_leaves=12,
+)
+
+
+def scene_tables():
+    """Scene mappings near the valid ones: P1's keys with random values, dropped and extra
+    keys, and unknown sections."""
+    base = medic.scene.load_scene(_P1).to_dict()
+    keys = [(section, key) for section, table in base.items() for key in table]
+    return st.tuples(
+        st.dictionaries(st.sampled_from(keys), TOML_VALUES, max_size=4),
+        st.lists(st.sampled_from(keys), max_size=3),
+        st.dictionaries(
+            st.sampled_from(["params", "extra", "world"]),
+            st.dictionaries(st.text(max_size=4), TOML_VALUES, max_size=2),
+            max_size=2,
+        ),
+    ).map(lambda parts: _mutate(base, *parts))
+
+
+def _mutate(base, replaced, dropped, extra):
+    data = {section: dict(table) for section, table in base.items()}
+    for (section, key), value in replaced.items():
+        data[section][key] = value
+    for section, key in dropped:
+        data[section].pop(key, None)
+    for section, table in extra.items():
+        data.setdefault(section, {}).update(table)
+    return data
+
+
+@SETTINGS
+@given(data=scene_tables())
+def test_scene_builder_accepts_or_raises_scene_error(data):
+    try:
+        scene = medic.scene.Scene.from_dict(data)
+    except medic.SceneError as error:
+        assert "[" in str(error)  # names the section and key
+        return
+    assert medic.scene.Scene.from_dict(scene.to_dict()) == scene
