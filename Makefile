@@ -41,11 +41,12 @@ bench: $(BIN)/maturin
 	$(BIN)/python benchmarks/perception.py
 
 # cargo fuzz (nightly toolchain, `cargo install cargo-fuzz`): each target of fuzz/ for
-# FUZZ_SECONDS, growing its corpus in fuzz/corpus/<target>.
+# FUZZ_SECONDS, growing its corpus in fuzz/corpus/<target> (its own target dir: the sanitizer
+# flags would otherwise rebuild the shared one).
 FUZZ_SECONDS ?= 120
 FUZZ_TARGETS := tet_mesh objective controller
 fuzz:
 	for target in $(FUZZ_TARGETS); do \
-		cargo +nightly fuzz run $$target -- -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
+		env -u CARGO_TARGET_DIR cargo +nightly fuzz run $$target -- -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
 			|| exit 1; \
 	done

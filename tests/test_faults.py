@@ -156,3 +156,17 @@ def test_psm_timeout_ends_the_run_with_the_arm_held(loop):
     assert "timed out" in record.events[0]["detail"]
     assert assistant.status == "robot fault" and assistant.done
     assert assistant.stream.held
+
+
+def test_tool_releasing_the_tissue_ends_the_run_as_contact_lost(loop):
+    """The arm is pulled off the tissue along the contact normal behind the controller's back
+    (as a slip or a bump would): once the world releases, the registered state pulls on the
+    tool, the loop records it, sends nothing and ends."""
+    world, arm, assistant = loop
+    assistant.stream.move_to(assistant.stream.position() + 0.006 * assistant.contact_normal)
+    before = arm.servo_calls
+    record = assistant.step(*world.frame())
+    assert any(e["kind"] == "release" for e in world.events)
+    assert assistant.status == "contact lost"
+    assert record.events[-1]["kind"] == "contact lost" and not record.commanded
+    assert arm.servo_calls == before

@@ -51,7 +51,11 @@ from medic.perception import ColorSegmenter, Segmenter, StereoCamera, voxel_down
 from medic.psm import CommandStream
 from medic.reconstruction import reconstruct
 
-__all__ = ["Assistant", "AssistantParams", "StepRecord"]
+__all__ = ["Assistant", "AssistantParams", "ContactLost", "StepRecord"]
+
+
+class ContactLost(MedicError):
+    """The registered tissue no longer bears on the tool (it slipped off or released)."""
 
 
 @dataclass(frozen=True)
@@ -378,8 +382,15 @@ class Assistant:
     @property
     def done(self) -> bool:
         """No more steps will command the arm: converged, stalled, out of steps, failed (too
-        many held frames) or robot fault."""
-        return self.status in ("converged", "stalled", "out of steps", "failed", "robot fault")
+        many held frames), robot fault, or contact lost (the tool no longer holds the tissue)."""
+        return self.status in (
+            "converged",
+            "stalled",
+            "out of steps",
+            "failed",
+            "robot fault",
+            "contact lost",
+        )
 
     def model_position(self) -> np.ndarray:
         """The model end-effector position p (3,) m from the measured tip."""
@@ -395,7 +406,8 @@ class Assistant:
         record's events, and the loop goes on with the next frame; after
         ``max_held_frames`` held frames in a row it ends as "failed". An arm fault or a safety
         refusal ends it at once as "robot fault" (the stream stays held; resuming is the
-        operator's decision).
+        operator's decision); a registered state that pulls on the tool ends it as "contact
+        lost" (the tool slipped off or released the tissue).
         """
         if self._controller is None or self.done:
             raise MedicError(f"step() needs a request() and approach() first ({self.status})")
@@ -409,6 +421,9 @@ class Assistant:
         except (RobotError, SafetyViolation) as error:
             record.events.append(_hold_event(error))
             self.status = "robot fault"
+        except ContactLost as error:
+            record.events.append({"kind": "contact lost", "detail": str(error)})
+            self.status = "contact lost"
         except (MedicError, ValueError) as error:
             record.events.append(_hold_event(error))
             record.status = "held"
@@ -475,6 +490,13 @@ class Assistant:
             )
         self._registration_energy = energy
         self.x = x
+        load = self._contact_load(x, p_model)
+        record.solver["normal_load"] = load
+        if load < 0.0:
+            raise ContactLost(
+                f"contact lost: the registered tissue pulls on the tool ({load:.4f} N along the "
+                "contact normal); a pushed contact releases there"
+            )
         with _timed(timings, "jacobian"):
             j_d = self._jacobian(x, p_model, record)
         with _timed(timings, "objective"):
@@ -514,6 +536,13 @@ class Assistant:
             adjusted *= self.params.max_step * (1 - 1e-12) / norm
         record.fallbacks.append(f"pressed {extra * 1e3:.2f} mm more to stay in the friction cone")
         return adjusted
+
+    def _contact_load(self, x: np.ndarray, p_model: np.ndarray) -> float:
+        """The normal load (N) the registered state puts on the tool: −(Σ over the coupled
+        vertices of ∂E/∂x)·n, n the contact normal; < 0 when the observed tissue has left the
+        tool (the simulated world's release test, DESIGN.md §5, seen from the model)."""
+        force = self.simulator.gradient(x, p_model)[self.simulator.coupled_vertices].sum(axis=0)
+        return float(-(force @ self.contact_normal))
 
     def _finite_cloud(self, points: np.ndarray, record: StepRecord) -> np.ndarray:
         """The finite rows of the cloud; a frame where more than ``max_nan_fraction`` of them
