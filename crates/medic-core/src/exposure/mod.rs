@@ -17,6 +17,6 @@ pub use jacobian::{AverageJacobian, SparseJacobian, SparseRow};
 pub use material_point::MaterialPoint;
 pub use objective::{ExposureObjective, FeaturePair, PairFeatures, REFLEX_TOLERANCE};
 pub use observation::{Observation, COLLAPSE_RATIO, SHEAR_MIN_SINE};
-pub use params::ExposureParams;
+pub use params::{ExposureParams, MIN_RADIUS};
 pub use ring::{CrossSection, RingCrossing, RingMiss};
 pub use target::{Dissection, DEFAULT_MAX_SNAP_DISTANCE, MIN_TARGET_LENGTH};

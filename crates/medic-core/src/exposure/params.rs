@@ -2,6 +2,10 @@
 //! radii R, the segment coordinates L, and the targets of the wedge and stretch groups.
 use super::ExposureError;
 
+/// Smallest ring radius (m): below a micrometre the feature vectors' products underflow (found
+/// by the `objective` fuzz target: a 5e-163 m ring gave a NaN wedge value).
+pub const MIN_RADIUS: f64 = 1e-6;
+
 /// The sets L and R and the target parameters. Angles in radians, radii in metres.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExposureParams {
@@ -35,16 +39,20 @@ impl ExposureParams {
     /// Checks every parameter.
     ///
     /// # Errors
-    /// [`ExposureError::InvalidParameter`] naming the first bad one: empty or non-positive
-    /// radii, empty ks or a k outside [0, 1], a negative Δθ, θ_max outside (0, π], γ ≤ 0.
+    /// [`ExposureError::InvalidParameter`] naming the first bad one: empty radii or one below
+    /// [`MIN_RADIUS`], empty ks or a k outside [0, 1], a negative Δθ, θ_max outside (0, π], γ ≤ 0.
     pub fn validate(&self) -> Result<(), ExposureError> {
         let bad = |message: String| Err(ExposureError::InvalidParameter(message));
         if self.radii.is_empty() {
             return bad("radii must not be empty".into());
         }
-        if let Some(r) = self.radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
+        if let Some(r) = self
+            .radii
+            .iter()
+            .find(|r| !(r.is_finite() && **r >= MIN_RADIUS))
+        {
             return bad(format!(
-                "every ring radius must be finite and > 0 m, got {r}"
+                "every ring radius must be finite and >= {MIN_RADIUS:e} m, got {r}"
             ));
         }
         if self.ks.is_empty() {
@@ -100,6 +108,13 @@ mod tests {
             (
                 ExposureParams {
                     radii: vec![3e-3, 0.0],
+                    ..p.clone()
+                },
+                "radius",
+            ),
+            (
+                ExposureParams {
+                    radii: vec![5e-163],
                     ..p.clone()
                 },
                 "radius",
