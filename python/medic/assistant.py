@@ -295,6 +295,8 @@ class Assistant:
         self.assist_point_model = self.x0[faces].mean(axis=0)
         self.initial_wedge_deg = [_maybe(w) for w in self.objective.initial_wedge_deg]
         self.x = self.x0
+        self.grasps = 0
+        """Approaches made for this request (more than one after :meth:`regrasp`)."""
         self.records = []
         self.status = "requested"
         return self.selection
@@ -341,7 +343,7 @@ class Assistant:
         surface = self.assist_point_model
         direction = self._approach_direction(surface, self._face_normal(self.assist_face))
         start = surface + p.approach_standoff * direction
-        safe_z = self.x0[:, 2].max() + p.approach_standoff
+        safe_z = self.x[:, 2].max() + p.approach_standoff
         here = self.stream.position()
         self.stream.move_to([here[0], here[1], max(here[2], safe_z)])
         self.stream.move_to([start[0], start[1], max(start[2], safe_z)])
@@ -350,7 +352,7 @@ class Assistant:
         n_steps = int(np.ceil(travel / p.max_step))
         for _ in range(n_steps):
             self.stream.step(-direction * travel / n_steps)
-        self.simulator.couple(self.assist_face, radius=p.contact_radius, x=self.x0)
+        self.simulator.couple(self.assist_face, radius=p.contact_radius, x=self.x)
         self.p0 = self.simulator.p0
         self.contact_normal = direction
         self.surface_tip = surface
@@ -358,11 +360,42 @@ class Assistant:
         self._controller = p.controller()
         self._held_in_a_row = 0
         self._registration_energy: float | None = None
+        self.grasps += 1
         self.status = "in contact"
+
+    def regrasp(self) -> Selection:
+        """After a stall (beyond the paper; the ``medic-regrasp`` method): lifts the tool
+        ``approach_standoff`` off along the contact normal, releases the model's coupling and
+        lets the model relax, re-runs APS on that state among the faces at least ``l_min`` from
+        the last contact, and leaves the assistant ready for :meth:`approach`. The step budget
+        carries on."""
+        if self.status != "stalled":
+            raise MedicError(f"regrasp() follows a stall, the assistant is {self.status}")
+        p = self.params
+        self.stream.move_to(self.stream.position() + p.approach_standoff * self.contact_normal)
+        self.stream.clear_contact()
+        self.simulator.uncouple()
+        self.x = self.simulator.solve(self.x, self.model_position())
+        mesh = self.simulator.mesh
+        centroids = self.x[mesh.surface_faces].mean(axis=1)
+        away = np.linalg.norm(centroids - self.surface_tip, axis=1) >= p.l_min
+        self.selection = select_assistance_position(
+            self.simulator,
+            self.x,
+            self.objective,
+            self.visible & away,
+            l_min=p.l_min,
+            alpha=p.alpha,
+            clearance=p.approach_standoff,
+        )
+        self.assist_face = self.selection.face
+        self.assist_point_model = centroids[self.assist_face]
+        self.status = "requested"
+        return self.selection
 
     def _approach_direction(self, surface: np.ndarray, normal: np.ndarray) -> np.ndarray:
         """The face normal if the model leaves it free for the standoff, else the vertical."""
-        index = SurfaceIndex(self.simulator.mesh, self.x0)
+        index = SurfaceIndex(self.simulator.mesh, self.x)
         reach = self.params.approach_standoff
         for direction in (normal, np.array([0.0, 0.0, 1.0])):
             if not index.segment_hits(surface + 1e-4 * direction, surface + reach * direction):
@@ -373,7 +406,7 @@ class Assistant:
         )
 
     def _face_normal(self, face: int) -> np.ndarray:
-        a, b, c = self.x0[self.simulator.mesh.surface_faces[face]]
+        a, b, c = self.x[self.simulator.mesh.surface_faces[face]]
         n = np.cross(b - a, c - a)
         return n / np.linalg.norm(n)
 
@@ -455,6 +488,7 @@ class Assistant:
         with _timed(timings, "visibility"):
             self.scene.update(self.x)
             visible = self.scene.visible_faces(self.camera, mask=mask, stride=p.visibility_stride)
+            self.visible = visible
         with _timed(timings, "registration"):
             p_model = self.model_position()
             observation = PointCloudObservation(

@@ -22,6 +22,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     run.add_argument("scene", type=Path, help="scene TOML (e.g. scenes/p1.toml)")
     run.add_argument("--out", type=Path, required=True, help="output folder")
     run.add_argument("--seed", type=int, default=0, help="the world's seed")
+    experiment = commands.add_parser("experiment", help="the paper's Table I (aps) or II (servo)")
+    experiment.add_argument("--table", choices=["aps", "servo"], required=True)
+    experiment.add_argument("--trials", type=int, default=10, help="seeds per row")
+    experiment.add_argument("--out", type=Path, required=True, help="output folder (resumable)")
+    experiment.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
+    experiment.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="run the trials as Ray tasks ('local' starts a local instance)",
+    )
+    experiment.add_argument(
+        "--sweep",
+        default=None,
+        metavar="KEY=V1,V2",
+        help="rows for each value of a [params] key, e.g. alpha=0.01,0.1,1",
+    )
+    experiment.add_argument("--quiet", action="store_true", help="no progress bar")
     replay = commands.add_parser(
         "replay", help="re-drive a SimulatedPSM from a PSM log and report divergence"
     )
@@ -39,6 +57,18 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         result = run_trial(load_scene(args.scene), seed=args.seed, out=args.out)
         print(summary(result))
+    elif args.command == "experiment":
+        from medic.experiment import parse_sweep, run_experiment
+
+        run_experiment(
+            args.table,
+            args.trials,
+            args.out,
+            workers=args.workers,
+            ray_address=args.ray,
+            sweep=parse_sweep(args.sweep),
+            progress=not args.quiet,
+        )
     elif args.command == "replay":
         return run_replay(args)
     return 0

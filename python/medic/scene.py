@@ -454,8 +454,9 @@ class MethodSpec(_Spec):
 
     _section: ClassVar[str] = "method"
 
-    name: str = _key("medic", _choice("medic", "no-aps", "hinge"))
-    """``"medic"`` (the full method), ``"no-aps"`` (fixed grasp point) or ``"hinge"``."""
+    name: str = _key("medic", _choice("medic", "no-aps", "hinge", "medic-regrasp"))
+    """``"medic"`` (the full method), ``"no-aps"`` (fixed grasp point), ``"hinge"`` (open loop)
+    or ``"medic-regrasp"`` (the full method re-running APS after a stall)."""
     fixed_point: Point | None = _key(None, _point)
     """Grasp point for ``"no-aps"`` (world m); ``None``: the loop's documented default."""
 

@@ -65,11 +65,16 @@ def run_trial(scene: Scene, *, seed: int = 0, out: Path | None = None) -> dict[s
             left, right = world.frame()
         assistant.status = "out of steps"
     else:
-        while not assistant.done:
-            left, right = world.frame()
-            record = assistant.step(left, right)
-            record.events.extend(world.events[events_seen:])
-            events_seen = len(world.events)
+        while True:
+            while not assistant.done:
+                left, right = world.frame()
+                record = assistant.step(left, right)
+                record.events.extend(world.events[events_seen:])
+                events_seen = len(world.events)
+            if not (method == "medic-regrasp" and _can_regrasp(assistant, params)):
+                break
+            assistant.regrasp()
+            assistant.approach()
     left, right = world.frame()
     marker_final = world.marker_pixels(left)
     stream.close()
@@ -90,6 +95,7 @@ def run_trial(scene: Scene, *, seed: int = 0, out: Path | None = None) -> dict[s
         "assist_face": int(assistant.assist_face),
         "aps_score": float(selection.score),
         "steps": len(records) if method != "hinge" else params.steps,
+        "grasps": assistant.grasps,
         "status": assistant.status,
         "converged": assistant.status == "converged",
         "wedge_deg_initial": _mean(assistant.initial_wedge_deg),
@@ -101,6 +107,11 @@ def run_trial(scene: Scene, *, seed: int = 0, out: Path | None = None) -> dict[s
     if out is not None:
         _write(Path(out), result, assistant, first, left)
     return result
+
+
+def _can_regrasp(assistant: Assistant, params: AssistantParams) -> bool:
+    """A stall with steps of the budget left."""
+    return assistant.status == "stalled" and len(assistant.records) < params.steps
 
 
 def _hinge_plan(assistant: Assistant, params: AssistantParams) -> HingePlan:

@@ -1,0 +1,111 @@
+"""``medic experiment`` (medic.experiment): paired seeds, the summary's statistics against a
+hand computation, identical table.json across worker counts, Ray and resumption, crashed
+trials kept."""
+
+import json
+
+import numpy as np
+import pytest
+
+import medic
+from medic.cli import main
+from medic.experiment import TrialSpec, parse_sweep, run_experiment, summarise, trial_specs
+
+SHORT = ("steps", [2])  # two control steps per trial: the machinery, not the physics
+
+
+def test_trial_specs_pair_rows_on_seeds_and_sweep():
+    specs = trial_specs("servo", 3, ("alpha", [0.1, 1.0]))
+    assert len(specs) == 2 * 9 * 3
+    assert {s.seed for s in specs} == {0, 1, 2}
+    assert specs[0].row == "P1 medic alpha=0.1"
+    assert parse_sweep("alpha=0.01,0.1,1") == ("alpha", [0.01, 0.1, 1])
+    for bad in ["alpha", "=1", "alpha=x"]:
+        with pytest.raises(medic.ParameterError):
+            parse_sweep(bad)
+    with pytest.raises(medic.ParameterError):
+        trial_specs("nope", 3)
+
+
+def test_summary_statistics_match_a_hand_computation():
+    rho = {"medic": [1.8, 1.6, 1.2, 1.9], "no-aps": [1.2, 1.3, 1.0, float("nan")]}
+    results = []
+    for method, values in rho.items():
+        for seed, r in enumerate(values):
+            spec = TrialSpec("p1", method, seed)
+            valid = np.isfinite(r)
+            results.append(
+                {
+                    "row": spec.row,
+                    "seed": seed,
+                    "phantom": "p1",
+                    "method": method,
+                    "overrides": (),
+                    "rho": r if valid else None,
+                    "valid": bool(valid),
+                    "success": bool(valid and r > 1.25),
+                    "status": "stalled",
+                    "crashed": False,
+                }
+            )
+    rows = {r["row"]: r for r in summarise("aps", results)["rows"]}
+    ours, theirs = rows["P1 medic"], rows["P1 no-aps"]
+    assert ours["rho_mean"] == pytest.approx(1.625) and ours["success_rate"] == 0.75
+    assert theirs["n"] == 3 and theirs["invalid"] == 1
+    d = np.array([1.2 - 1.8, 1.3 - 1.6, 1.0 - 1.2])
+    half = 4.303 * d.std(ddof=1) / np.sqrt(3)  # t(0.975, 2)
+    paired = theirs["paired_difference"]
+    assert paired["mean"] == pytest.approx(d.mean())
+    assert paired["ci95"] == pytest.approx([d.mean() - half, d.mean() + half])
+
+
+def test_table_json_is_identical_across_workers_ray_and_resumption(tmp_path, capsys):
+    one = run_experiment("aps", 2, tmp_path / "one", workers=1, sweep=SHORT, progress=False)
+    two = run_experiment("aps", 2, tmp_path / "two", workers=2, sweep=SHORT, progress=False)
+    ray = run_experiment(
+        "aps", 2, tmp_path / "ray", ray_address="local", sweep=SHORT, progress=False
+    )
+    files = [(tmp_path / d / "table.json").read_bytes() for d in ("one", "two", "ray")]
+    assert files[0] == files[1] == files[2]
+    assert one == two == ray
+    assert all(r["n"] == 2 and not r["crashed"] for r in one["rows"])
+    # Resume: a deleted trial is rerun, the others are read back; the table is unchanged.
+    trials = sorted((tmp_path / "one" / "trials").iterdir())
+    trials[0].unlink()
+    assert run_experiment("aps", 2, tmp_path / "one", workers=1, sweep=SHORT, progress=False) == one
+    for name in ["table.md", "rho.png"]:
+        assert (tmp_path / "one" / name).stat().st_size > 0
+    assert "| medic steps=2 | P1 | 2 |" in capsys.readouterr().out
+
+
+def test_a_crashed_trial_is_reported_not_dropped(tmp_path):
+    # A sweep value the scene refuses makes every trial of the row crash with its error.
+    summary = run_experiment("aps", 2, tmp_path, workers=1, sweep=("kp", [-1.0]), progress=False)
+    for row in summary["rows"]:
+        assert row["n"] == 0 and len(row["crashed"]) == 2
+        assert "SceneError" in row["crashed"][0]["error"]
+    saved = json.loads((tmp_path / "table.json").read_text())
+    assert saved == summary
+
+
+def test_cli_runs_an_experiment(tmp_path, capsys):
+    assert (
+        main(
+            [
+                "experiment",
+                "--table",
+                "aps",
+                "--trials",
+                "2",
+                "--out",
+                str(tmp_path),
+                "--workers",
+                "1",
+                "--sweep",
+                "steps=1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert "Success" in capsys.readouterr().out
