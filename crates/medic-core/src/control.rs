@@ -302,9 +302,17 @@ impl Controller {
         jacobian: &[f64],
         weights: &[f64],
     ) -> (Matrix3<f64>, Vec<Vector3<f64>>) {
+        // Rows without weight are zeroed: a masked row may hold anything (NaN included).
         let rows: Vec<Vector3<f64>> = jacobian
             .chunks_exact(3)
-            .map(|r| Vector3::new(r[0], r[1], r[2]))
+            .zip(weights)
+            .map(|(r, w)| {
+                if *w > 0.0 {
+                    Vector3::new(r[0], r[1], r[2])
+                } else {
+                    Vector3::zeros()
+                }
+            })
             .collect();
         let mut normal = Matrix3::zeros();
         for (row, w) in rows.iter().zip(weights) {
@@ -426,6 +434,8 @@ mod tests {
         valid[3] = false;
         let mut bad = e.clone();
         bad[3] = f64::NAN;
+        let mut a = a;
+        a[9] = f64::NAN; // the masked row's Jacobian too
         let mut c = Controller::new(params()).unwrap();
         let masked = c.step(&bad, &a, &valid).unwrap();
         assert_eq!(masked.active_rows, 15);

@@ -17,6 +17,9 @@ pub const SHEAR_MIN_SINE: f64 = 1e-2;
 /// has collapsed onto the target line.
 pub const COLLAPSE_RATIO: f64 = 1e-6;
 
+/// The reason of a pair whose feature values overflow or underflow at a state.
+const DEGENERATE: &str = "degenerate geometry: the feature values are not finite at this state";
+
 /// O(x) with its validity (DESIGN.md §4).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Observation {
@@ -98,21 +101,36 @@ impl ExposureObjective {
                     obs.w[i] = g.w;
                     let (la, lb) = (g.a.norm(), g.b.norm());
                     let cosine = (g.a.dot(&g.b) / (la * lb)).clamp(-1.0, 1.0);
+                    let stretch = [
+                        la / features.initial_lengths[0],
+                        lb / features.initial_lengths[1],
+                    ];
+                    let shear = shear_masked.is_none().then(|| {
+                        let u = g.a.cross(&g.b);
+                        let d = g.e / g.e.norm();
+                        (u.dot(&d) / u.norm()).clamp(-1.0, 1.0)
+                    });
+                    let finite = [cosine, stretch[0], stretch[1], shear.unwrap_or(0.0)]
+                        .iter()
+                        .all(|v| v.is_finite());
+                    if !finite {
+                        // Over- or underflowing feature vectors (a state far outside the
+                        // tissue's scale): the pair cannot be observed.
+                        obs.reasons[i] = Some(DEGENERATE.into());
+                        continue;
+                    }
                     obs.values[i] = cosine;
                     obs.wedge_angle[i] = cosine.acos();
-                    obs.values[2 * n + i] = la / features.initial_lengths[0];
-                    obs.values[3 * n + i] = lb / features.initial_lengths[1];
+                    obs.values[2 * n + i] = stretch[0];
+                    obs.values[3 * n + i] = stretch[1];
                     for group in [0, 2, 3] {
                         obs.valid[group * n + i] = true;
                     }
-                    match shear_masked {
-                        Some(reason) => obs.reasons[i] = Some(reason),
-                        None => {
-                            let u = g.a.cross(&g.b);
-                            let d = g.e / g.e.norm();
-                            obs.values[n + i] = (u.dot(&d) / u.norm()).clamp(-1.0, 1.0);
-                            obs.valid[n + i] = true;
-                        }
+                    if let Some(value) = shear {
+                        obs.values[n + i] = value;
+                        obs.valid[n + i] = true;
+                    } else {
+                        obs.reasons[i] = shear_masked;
                     }
                 }
             }
