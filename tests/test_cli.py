@@ -60,3 +60,20 @@ def test_the_teleop_example_runs_against_the_simulated_world():
     )
     assert done.returncode == 0, done.stderr
     assert "final status: out of steps" in done.stdout or "final status: stalled" in done.stdout
+
+
+def test_session_runs_consecutive_requests_with_cuts(tmp_path, capsys):
+    scene = tmp_path / "short.toml"
+    text = (Path(__file__).parents[1] / "scenes" / "p1.toml").read_text()
+    scene.write_text(text.replace("steps = 40", "steps = 3"))
+    out = tmp_path / "session"
+    assert main(["session", str(scene), "--requests", "3", "--out", str(out)]) == 0
+    results = json.loads((out / "session.json").read_text())
+    assert [r["request"] for r in results] == [1, 2, 3]
+    for k, r in enumerate(results, start=1):
+        assert r["cut_tets"] > 0
+        assert (out / f"request_{k}" / "result.json").exists()
+        assert r["events"][0]["kind"] == "contact"
+    # Each request's target is a third of P1's crease: its own reconstruction and APS choice.
+    assert len({tuple(r["assist_point"]) for r in results}) == 3
+    assert "request 3" in capsys.readouterr().out

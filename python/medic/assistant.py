@@ -363,6 +363,22 @@ class Assistant:
         self.grasps += 1
         self.status = "in contact"
 
+    def release(self) -> None:
+        """Lifts the tool ``approach_standoff`` off the tissue along the contact normal, forgets
+        the contact on the stream and lets the model relax uncoupled (after an assistance, before
+        the operator cuts, or before a re-grasp)."""
+        if self._controller is None:
+            raise MedicError(f"release() needs a contact, the assistant is {self.status}")
+        p_model = self.model_position()
+        self.stream.move_to(
+            self.stream.position() + self.params.approach_standoff * self.contact_normal
+        )
+        self.stream.clear_contact()
+        self.simulator.uncouple()
+        self.x = self.simulator.solve(self.x, p_model)
+        self._controller = None
+        self.status = "released"
+
     def regrasp(self) -> Selection:
         """After a stall (beyond the paper; the ``medic-regrasp`` method): lifts the tool
         ``approach_standoff`` off along the contact normal, releases the model's coupling and
@@ -372,10 +388,7 @@ class Assistant:
         if self.status != "stalled":
             raise MedicError(f"regrasp() follows a stall, the assistant is {self.status}")
         p = self.params
-        self.stream.move_to(self.stream.position() + p.approach_standoff * self.contact_normal)
-        self.stream.clear_contact()
-        self.simulator.uncouple()
-        self.x = self.simulator.solve(self.x, self.model_position())
+        self.release()
         mesh = self.simulator.mesh
         centroids = self.x[mesh.surface_faces].mean(axis=1)
         away = np.linalg.norm(centroids - self.surface_tip, axis=1) >= p.l_min

@@ -22,6 +22,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     run.add_argument("scene", type=Path, help="scene TOML (e.g. scenes/p1.toml)")
     run.add_argument("--out", type=Path, required=True, help="output folder")
     run.add_argument("--seed", type=int, default=0, help="the world's seed")
+    session = commands.add_parser("session", help="consecutive requests on one tissue")
+    session.add_argument("scene", type=Path, help="scene TOML with [session] targets")
+    session.add_argument("--requests", type=int, default=3, help="how many requests (K)")
+    session.add_argument("--out", type=Path, default=Path("out/session"), help="output folder")
+    session.add_argument("--seed", type=int, default=0, help="the world's seed")
     experiment = commands.add_parser("experiment", help="the paper's Table I (aps) or II (servo)")
     experiment.add_argument("--table", choices=["aps", "servo"], required=True)
     experiment.add_argument("--trials", type=int, default=10, help="seeds per row")
@@ -57,6 +62,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         result = run_trial(load_scene(args.scene), seed=args.seed, out=args.out)
         print(summary(result))
+    elif args.command == "session":
+        from medic.demo import summary
+        from medic.scene import load_scene
+        from medic.trial import run_session
+
+        results = run_session(
+            load_scene(args.scene), requests=args.requests, seed=args.seed, out=args.out
+        )
+        for result in results:
+            print(f"request {result['request']} (cut {result['cut_tets']} tets after it)")
+            print(summary(result))
     elif args.command == "experiment":
         from medic.experiment import parse_sweep, run_experiment
 

@@ -23,7 +23,7 @@ import math
 import numbers
 import os
 from collections.abc import Callable, Mapping
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -38,6 +38,7 @@ __all__ = [
     "MethodSpec",
     "ParamsSpec",
     "PhantomSpec",
+    "SessionSpec",
     "Scene",
     "WorldSpec",
     "load_scene",
@@ -517,6 +518,51 @@ class ParamsSpec(_Spec):
             raise self._error("weights", "must not all be 0")
 
 
+def _targets(value: Any) -> tuple[tuple[Point, Point], ...]:
+    """A list of targets, each a table {q1, q2} (``[[session.targets]]``) or a pair [q1, q2]."""
+    if not isinstance(value, list | tuple):
+        raise _Bad(f"must be a list of targets (tables with q1 and q2), got {value!r}")
+    out = []
+    for i, target in enumerate(value):
+        if isinstance(target, Mapping):
+            if set(target) != {"q1", "q2"}:
+                raise _Bad(f"target {i} must have exactly the keys q1 and q2, got {sorted(target)}")
+            pair = (target["q1"], target["q2"])
+        elif isinstance(target, list | tuple) and len(target) == 2:
+            pair = tuple(target)
+        else:
+            raise _Bad(f"target {i} must be a table with q1 and q2, got {target!r}")
+        try:
+            q1, q2 = _point(pair[0]), _point(pair[1])
+        except _Bad as e:
+            raise _Bad(f"target {i}: {e}") from None
+        if q1 == q2:
+            raise _Bad(f"target {i}: q1 and q2 must differ")
+        out.append((q1, q2))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class SessionSpec(_Spec):
+    """[session]: consecutive requests on one tissue (``medic session``, the paper's Fig. 5):
+    the targets in order (world m), and the simulated operator's cut after each request."""
+
+    _section: ClassVar[str] = "session"
+
+    targets: tuple[tuple[Point, Point], ...] = _key((), _targets)
+    """The requests' targets (q1, q2), written as ``[[session.targets]]`` tables; default: the
+    [dissection] target in three consecutive thirds."""
+    cut_depth: float = _key(0.003, _number("> 0"))
+    """How deep below the target the cut reaches (m)."""
+    cut_width: float = _key(0.002, _number("> 0"))
+    """Width of the cut across the target (m)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        data = super().to_dict()
+        data["targets"] = [{"q1": list(q1), "q2": list(q2)} for q1, q2 in self.targets]
+        return data
+
+
 _SECTIONS: dict[str, type[_Spec]] = {
     "phantom": PhantomSpec,
     "world": WorldSpec,
@@ -525,6 +571,7 @@ _SECTIONS: dict[str, type[_Spec]] = {
     "dissection": DissectionSpec,
     "method": MethodSpec,
     "params": ParamsSpec,
+    "session": SessionSpec,
 }
 _REQUIRED_SECTIONS = ("phantom", "dissection")
 
@@ -544,8 +591,16 @@ class Scene:
     dissection: DissectionSpec
     method: MethodSpec = field(default_factory=MethodSpec)
     params: ParamsSpec = field(default_factory=ParamsSpec)
+    session: SessionSpec = field(default_factory=SessionSpec)
     source: str = field(default="<dict>", compare=False, repr=False)
     base_dir: Path | None = field(default=None, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not self.session.targets:
+            q1, q2 = np.array(self.dissection.q1), np.array(self.dissection.q2)
+            ends = [tuple(float(v) for v in q1 + (q2 - q1) * k / 3) for k in range(4)]
+            thirds = tuple(zip(ends[:-1], ends[1:], strict=True))
+            object.__setattr__(self, "session", replace(self.session, targets=thirds))
 
     @classmethod
     def from_dict(

@@ -18,13 +18,14 @@ from typing import Any
 
 import numpy as np
 
+from medic._core import ParameterError
 from medic.assistant import Assistant, AssistantParams, StepRecord
 from medic.baselines import HingePlan, default_fixed_point
 from medic.psm import Recorder, SafetyLimits
 from medic.scene import Scene
 from medic.world import PhantomWorld
 
-__all__ = ["MIN_MARKER_PIXELS", "SUCCESS_RHO", "run_trial"]
+__all__ = ["MIN_MARKER_PIXELS", "SUCCESS_RHO", "assist", "run_session", "run_trial"]
 
 SUCCESS_RHO = 1.25
 """ρ above which a trial succeeds (paper §V-A)."""
@@ -37,24 +38,80 @@ HINGE_ANGLE_DEG = 45.0
 def run_trial(scene: Scene, *, seed: int = 0, out: Path | None = None) -> dict[str, Any]:
     """Runs ``scene`` with its method and ``seed``; returns the result (and writes
     ``result.json``, the PSM log and the figures into ``out`` when given)."""
+    world, assistant, stream = _set_up(scene, seed, out)
+    q = np.array([scene.dissection.q1, scene.dissection.q2])
+    result = assist(world, assistant, scene, q, out)
+    stream.close()
+    return result
+
+
+def run_session(
+    scene: Scene, *, requests: int, seed: int = 0, out: Path | None = None
+) -> list[dict[str, Any]]:
+    """``requests`` consecutive requests on one tissue (the paper's real-tissue session,
+    Fig. 5; Algorithm 1's outer loop): for each of the scene's ``[session]`` targets in turn the
+    marker is painted along it, the full request runs (fresh reconstruction, APS, approach,
+    servoing), then the tool releases and the simulated operator cuts along the target
+    (:meth:`medic.world.PhantomWorld.cut`). Returns one result per request (and writes them into
+    ``out/request_<k>/`` with ``session.json`` when given).
+
+    Raises:
+        ParameterError: more requests than the scene has targets.
+    """
+    targets = scene.session.targets
+    if not 1 <= requests <= len(targets):
+        raise ParameterError(
+            f"requests must be in 1..{len(targets)} (the scene's [session] targets), got {requests}"
+        )
+    world, assistant, stream = _set_up(scene, seed, out)
+    results = []
+    for k, target in enumerate(targets[:requests], start=1):
+        q = np.array(target)
+        world.mark_target(*q)
+        sub = None if out is None else Path(out) / f"request_{k}"
+        result = assist(world, assistant, scene, q, sub)
+        assistant.release()
+        world.frame()  # the truth sees the tool leave
+        result["cut_tets"] = world.cut(
+            *q, depth=scene.session.cut_depth, width=scene.session.cut_width
+        )
+        result["request"] = k
+        results.append(result)
+    stream.close()
+    if out is not None:
+        slim = [{k: v for k, v in r.items() if k != "records"} for r in results]
+        (Path(out) / "session.json").write_text(json.dumps(slim, indent=2))
+    return results
+
+
+def _set_up(scene: Scene, seed: int, out: Path | None) -> tuple[PhantomWorld, Assistant, Any]:
+    """The world of ``seed``, a recorded command stream and the assistant of the scene's method."""
     world = PhantomWorld(scene, seed=seed)
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
     recorder = None if out is None else Recorder(Path(out) / "psm.jsonl")
     stream = world.stream(limits=SafetyLimits(max_step=scene.params.max_step), recorder=recorder)
-    method = scene.method.name
-    params = AssistantParams.from_scene(scene)
-    q = np.array([scene.dissection.q1, scene.dissection.q2])
     assist_point = None
-    if method == "no-aps":
+    if scene.method.name == "no-aps":
         fixed = scene.method.fixed_point
+        q = (scene.dissection.q1, scene.dissection.q2)
         assist_point = default_fixed_point(*q) if fixed is None else np.asarray(fixed)
-    assistant = Assistant(stream, world.stereo, params=params, assist_point=assist_point)
+    params = AssistantParams.from_scene(scene)
+    return world, Assistant(stream, world.stereo, params=params, assist_point=assist_point), stream
+
+
+def assist(
+    world: PhantomWorld, assistant: Assistant, scene: Scene, q: np.ndarray, out: Path | None
+) -> dict[str, Any]:
+    """One request for the target ``q`` (2, 3) m with the scene's method, from the first frame
+    to the final one; returns its result (and writes it into ``out``)."""
+    method, params = scene.method.name, assistant.params
+    stream = assistant.stream
+    events_start = len(world.events)
     left, right = world.frame()
     first = left
     marker_initial = world.marker_pixels(left)
-    uv = world.left_camera.project(q)
-    pixels = uv[:, ::-1]  # (row, column)
+    pixels = world.left_camera.project(q)[:, ::-1]  # (row, column): what the surgeon draws
     selection = assistant.request(left, right, pixels[0], pixels[1])
     assistant.approach()
     events_seen = len(world.events)
@@ -77,7 +134,6 @@ def run_trial(scene: Scene, *, seed: int = 0, out: Path | None = None) -> dict[s
             assistant.approach()
     left, right = world.frame()
     marker_final = world.marker_pixels(left)
-    stream.close()
     valid = marker_initial >= MIN_MARKER_PIXELS
     rho = marker_final / marker_initial if marker_initial else float("nan")
     records = assistant.records
@@ -85,7 +141,7 @@ def run_trial(scene: Scene, *, seed: int = 0, out: Path | None = None) -> dict[s
     result = {
         "scene": scene.source,
         "method": method,
-        "seed": seed,
+        "seed": world.seed,
         "rho": rho,
         "success": bool(valid and rho > SUCCESS_RHO),
         "valid": bool(valid),
@@ -101,7 +157,7 @@ def run_trial(scene: Scene, *, seed: int = 0, out: Path | None = None) -> dict[s
         "wedge_deg_initial": _mean(assistant.initial_wedge_deg),
         "wedge_deg_final": wedges[-1] if wedges else None,
         "timings_ms": _median_timings(records),
-        "events": world.events,
+        "events": world.events[events_start:],
         "records": [r.to_dict() for r in records],
     }
     if out is not None:

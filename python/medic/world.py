@@ -286,6 +286,68 @@ class PhantomWorld:
         self.frame_index = k + 1
         return self.last_frame.left, self.last_frame.right
 
+    def mark_target(self, q1: ArrayLike, q2: ArrayLike) -> None:
+        """Paints the marker band along the new target q1–q2 (world m; in the rest frame's
+        material coordinates) instead of the scene's, for the next request of a session."""
+        self.target = np.array([q1, q2], dtype=np.float64)
+        self.renderer = StereoRenderer(
+            marker=self.target,
+            marker_half_width=float(self.scene.dissection.marker_half_width),
+            noise_sigma=float(self.scene.world.noise_sigma),
+            seed=self.seed,
+        )
+
+    def cut(self, q1: ArrayLike, q2: ArrayLike, *, depth: float, width: float) -> int:
+        """The simulated operator's cut along q1–q2 (world m; a documented simple model): the
+        truth loses every tet whose rest centroid lies within ``width``/2 of the vertical plane
+        through the line, between q1 and q2 along it, and at most ``depth`` below the line's
+        lower end. The tissue, released, relaxes to its new rest state. Returns the number of
+        tets removed.
+
+        Raises:
+            ParameterError: the tool still holds the tissue, or a bad depth/width.
+        """
+        if self.contact.face is not None:
+            raise ParameterError("cut(): release the tissue first (the tool is in contact)")
+        depth, width = _positive(depth, "depth"), _positive(width, "width")
+        q1, q2 = np.asarray(q1, dtype=np.float64), np.asarray(q2, dtype=np.float64)
+        mesh = self.truth_mesh
+        rest, tets = mesh.vertices, mesh.tets
+        c = rest[tets].mean(axis=1)
+        along = q2 - q1
+        length = np.linalg.norm(along)
+        across = np.cross([0.0, 0.0, 1.0], along)
+        across /= np.linalg.norm(across)
+        s = (c - q1) @ along / length**2
+        removed = (
+            (np.abs((c - q1) @ across) <= width / 2)
+            & (s >= 0.0)
+            & (s <= 1.0)
+            & (c[:, 2] >= min(q1[2], q2[2]) - depth)
+        )
+        kept = tets[~removed]
+        used = np.unique(kept)
+        index = np.full(len(rest), -1)
+        index[used] = np.arange(len(used))
+        fixed = index[self.fixed]
+        self.truth_mesh = TetMesh(rest[used], index[kept])
+        self.fixed = fixed[fixed >= 0]
+        self.stiffness_scale = self.stiffness_scale[~removed]
+        events = self.contact.events
+        self.sim = Simulator(
+            self.truth_mesh,
+            self.fixed,
+            material=self.material,
+            params=self.sim.params,
+            stiffness_scale=self.stiffness_scale,
+        )
+        rest = self.truth_mesh.vertices
+        self._raycast = RaycastScene(self.truth_mesh, rest)
+        self.contact = ContactModel(self.sim, rest, mu=self.contact.mu)
+        self.contact.events = events
+        events.append({"kind": "cut", "frame": self.frame_index, "tets": int(removed.sum())})
+        return int(removed.sum())
+
     @staticmethod
     def marker_pixels(image: ArrayLike) -> int:
         """Marker area (pixels) of a uint8 RGB image: ``segment_marker(image).sum()``."""
