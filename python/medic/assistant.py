@@ -19,7 +19,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import cv2
@@ -109,33 +109,16 @@ class AssistantParams:
 
     @classmethod
     def from_scene(cls, scene: Any) -> AssistantParams:
-        """The parameters of a :class:`medic.scene.Scene`."""
-        p, phantom, material = scene.params, scene.phantom, scene.material
-        return cls(
-            radii=tuple(p.radii),
-            ks=tuple(p.ks),
-            wedge_increase_deg=p.wedge_increase_deg,
-            wedge_max_deg=p.wedge_max_deg,
-            stretch_gamma=p.stretch_gamma,
-            alpha=p.alpha,
-            l_min=p.l_min,
-            kp=p.kp,
-            kd=p.kd,
-            weights=tuple(p.weights),  # type: ignore[arg-type]
-            damping=p.damping,
-            max_step=p.max_step,
-            steps=p.steps,
-            registration_weight=p.registration_weight,
-            press_depth=p.press_depth,
-            approach_standoff=p.approach_standoff,
-            friction_cone=p.friction_cone,
-            contact_radius=p.contact_radius,
-            cell=phantom.cell,
-            fine_cell=phantom.fine_cell,
-            fine_width=phantom.fine_width,
-            distance_modulus=material.distance_modulus,
-            shape_modulus=material.shape_modulus,
-        )
+        """The parameters of a :class:`medic.scene.Scene`: its ``[params]`` keys of the same
+        name, the ``[phantom]`` grid and the ``[material]`` moduli; the rest keep defaults."""
+        sections = [scene.params, scene.phantom, scene.material]
+        values = {
+            f.name: getattr(section, f.name)
+            for f in fields(cls)
+            for section in sections
+            if hasattr(section, f.name)
+        }
+        return cls(**values)
 
     def controller(self) -> Controller:
         """A fresh PD controller with these gains."""
