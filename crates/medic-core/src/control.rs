@@ -190,8 +190,8 @@ impl Controller {
     /// per metre) and the rows' validity (`valid`, 4P).
     ///
     /// # Errors
-    /// [`ControlError::InvalidInput`] when the lengths disagree, 4P is not a multiple of 4, or a
-    /// valid row holds a non-finite value.
+    /// [`ControlError::InvalidInput`] when the lengths disagree, 4P is not a multiple of 4, a
+    /// valid row holds a non-finite value, or the step itself is not finite (overflow).
     pub fn step(
         &mut self,
         error: &[f64],
@@ -237,6 +237,11 @@ impl Controller {
                 )
             })?;
             dp = solve.solve(&(self.params.kp * rhs(error) + self.params.kd * rhs(&derivative)));
+        }
+        if !dp.iter().all(|v| v.is_finite()) {
+            return Err(ControlError::InvalidInput(
+                "the step is not finite: the weighted normal equations overflow".into(),
+            ));
         }
         self.previous = Some(error.to_vec());
         let unclamped_norm = dp.norm();
