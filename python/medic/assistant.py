@@ -83,9 +83,9 @@ class AssistantParams:
     no limit, the paper's rigid coupling): a pushed contact slips outside its friction cone."""
     """Steps without progress that end the servoing as stalled."""
     registration_weight: float = 1.0
-    registration_iterations: int = 3
+    registration_iterations: int = 1
     """Outer (correspondence) iterations per registered solve; each frame continues from the
-    last, so a few suffice while the tissue moves little between frames."""
+    last, so one suffices while the tissue moves little between frames."""
     registration_voxel: float = 0.001
     """The cloud is thinned to one point per voxel of this edge (m) before registration."""
     press_depth: float = 0.001
@@ -185,7 +185,7 @@ class Assistant:
         params: loop tuning (default :class:`AssistantParams`).
         segmenter: tissue/marker segmentation (default :class:`medic.perception.ColorSegmenter`).
         assist_point: None (APS chooses the face, the full method) or a world point (m): the
-            visible face nearest to it is used instead (the ``no-aps`` baseline).
+            visible face nearest to it in x, y is used instead (the ``no-aps`` baseline).
     """
 
     def __init__(
@@ -303,9 +303,11 @@ class Assistant:
         return origin[0] + ray * float(np.median(depth))
 
     def _nearest_visible_face(self, point: np.ndarray) -> int:
+        """The visible face whose centroid is nearest to ``point`` seen from above (in x, y: a
+        point picked on the image, whatever its height)."""
         mesh = self.simulator.mesh
         centroids = self.x0[mesh.surface_faces].mean(axis=1)
-        distance = np.linalg.norm(centroids - point, axis=1)
+        distance = np.linalg.norm(centroids[:, :2] - point[:2], axis=1)
         distance[~self.visible] = np.inf
         return int(np.argmin(distance))
 
