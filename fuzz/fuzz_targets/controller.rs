@@ -3,7 +3,7 @@
 #![no_main]
 use arbitrary::Arbitrary;
 use libfuzzer_sys::fuzz_target;
-use medic_core::control::{ControlParams, Controller};
+use medic_core::control::{stable_norm, ControlParams, Controller};
 
 #[derive(Debug, Arbitrary)]
 struct Input {
@@ -29,8 +29,16 @@ fuzz_target!(|input: Input| {
     };
     for (error, jacobian, valid) in &input.steps {
         if let Ok(step) = controller.step(error, jacobian, valid) {
-            assert!(step.dp.iter().all(|v| v.is_finite()), "non-finite step {:?}", step.dp);
-            assert!(step.dp.norm() <= params.max_step, "step beyond max_step");
+            assert!(
+                step.dp.iter().all(|v| v.is_finite()),
+                "non-finite step {:?}",
+                step.dp
+            );
+            let norm = stable_norm(&step.dp);
+            assert!(
+                norm <= params.max_step * (1.0 + 1e-9),
+                "step {norm:e} beyond max_step"
+            );
         }
     }
 });

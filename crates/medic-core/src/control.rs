@@ -244,11 +244,14 @@ impl Controller {
             ));
         }
         self.previous = Some(error.to_vec());
-        let unclamped_norm = dp.norm();
+        let unclamped_norm = stable_norm(&dp);
         let clamped = unclamped_norm > self.params.max_step;
         if clamped {
-            // A hair inside the limit, so rounding never lets ‖Δp‖ exceed max_step.
-            dp *= self.params.max_step * (1.0 - 1e-12) / unclamped_norm;
+            // A hair inside the limit, so rounding never lets ‖Δp‖ exceed max_step; the unit
+            // vector is formed from the scaled components (no under- or overflow).
+            let largest = dp.amax();
+            let unit = (dp / largest) / (unclamped_norm / largest);
+            dp = unit * (self.params.max_step * (1.0 - 1e-12));
         }
         Ok(ControlStep {
             dp,
@@ -346,6 +349,15 @@ impl Controller {
             ControlStatus::Running
         }
     }
+}
+
+/// ‖v‖ without under- or overflow in the squares (scaled by the largest component).
+pub fn stable_norm(v: &Vector3<f64>) -> f64 {
+    let largest = v.amax();
+    if largest == 0.0 || !largest.is_finite() {
+        return largest;
+    }
+    largest * (v / largest).norm()
 }
 
 #[cfg(test)]
