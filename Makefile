@@ -26,8 +26,9 @@ test: $(BIN)/maturin
 lint: develop
 	cargo clippy --workspace --all-targets --release -- -D warnings
 	cargo fmt --all --check
-	$(BIN)/ruff check python tests benchmarks
-	$(BIN)/ruff format --check python tests benchmarks
+	$(BIN)/ruff check python tests benchmarks examples
+	$(BIN)/ruff format --check python tests benchmarks examples
+	$(BIN)/python -m mypy.stubtest medic._core
 
 # Benchmarks print the README's performance tables. The `bench` extra (CHOLMOD through
 # scikit-sparse) builds against Debian's libsuitesparse-dev and libopenblas-dev.
@@ -39,6 +40,7 @@ bench: $(BIN)/maturin
 	$(BIN)/python benchmarks/aps.py
 	$(BIN)/python benchmarks/registration.py
 	$(BIN)/python benchmarks/perception.py
+	$(BIN)/python benchmarks/control_iteration.py
 
 # cargo fuzz (nightly toolchain, `cargo install cargo-fuzz`): each target of fuzz/ for
 # FUZZ_SECONDS, growing its corpus in fuzz/corpus/<target> (its own target dir: the sanitizer

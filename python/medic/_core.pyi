@@ -1,9 +1,51 @@
 """Type stubs of the Rust extension ``medic._core`` (hand-written; see DESIGN.md §6)."""
 
 from collections.abc import Sequence
+from typing import final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "AttachmentJacobian",
+    "Camera",
+    "ControlStep",
+    "Controller",
+    "Cylinder",
+    "Dissection",
+    "ExposureObjective",
+    "GeometryError",
+    "JacobianReport",
+    "Material",
+    "MedicError",
+    "MeshError",
+    "MeshWarning",
+    "Observation",
+    "ParameterError",
+    "PerceptionError",
+    "PointCloudObservation",
+    "RaycastScene",
+    "RegistrationReport",
+    "RenderResult",
+    "RobotError",
+    "SafetyViolation",
+    "SceneError",
+    "Selection",
+    "Simulator",
+    "SolveReport",
+    "SolverError",
+    "SolverParams",
+    "StereoFrame",
+    "StereoRenderer",
+    "TetMesh",
+    "__version__",
+    "box_mesh",
+    "groove_phantom",
+    "heightfield",
+    "raycast",
+    "select_assistance_position",
+    "visible_faces",
+]
 
 __version__: str
 
@@ -18,8 +60,9 @@ class RobotError(MedicError): ...
 class SafetyViolation(MedicError): ...
 class MeshWarning(UserWarning): ...
 
+@final
 class TetMesh:
-    def __init__(self, vertices: ArrayLike, tets: ArrayLike) -> None: ...
+    def __new__(cls, vertices: ArrayLike, tets: ArrayLike) -> TetMesh: ...
     @property
     def vertices(self) -> NDArray[np.float64]: ...
     @property
@@ -44,23 +87,25 @@ def groove_phantom(
     angle_deg: float, size: ArrayLike, depth: float, cell: float
 ) -> tuple[TetMesh, NDArray[np.int64], NDArray[np.float64]]: ...
 
+@final
 class Material:
-    def __init__(self, distance_modulus: float = 5000.0, shape_modulus: float = 5000.0) -> None: ...
+    def __new__(cls, distance_modulus: float = ..., shape_modulus: float = ...) -> Material: ...
     @property
     def distance_modulus(self) -> float: ...
     @property
     def shape_modulus(self) -> float: ...
 
+@final
 class SolverParams:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         *,
-        method: str = "newton",
-        max_iterations: int | None = None,
-        tolerance: float = 1e-10,
-        strict: bool = False,
-        relaxation: float = 1.85,
-    ) -> None: ...
+        method: str = ...,
+        max_iterations: int | None = ...,
+        tolerance: float = ...,
+        strict: bool = ...,
+        relaxation: float = ...,
+    ) -> SolverParams: ...
     @property
     def method(self) -> str: ...
     @property
@@ -72,6 +117,7 @@ class SolverParams:
     @property
     def relaxation(self) -> float: ...
 
+@final
 class SolveReport:
     @property
     def method(self) -> str: ...
@@ -90,6 +136,7 @@ class SolveReport:
     @property
     def factorizations(self) -> int: ...
 
+@final
 class JacobianReport:
     @property
     def cg_iterations(self) -> int: ...
@@ -100,18 +147,20 @@ class JacobianReport:
     @property
     def seconds(self) -> float: ...
 
+@final
 class AttachmentJacobian: ...
 
+@final
 class Simulator:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         mesh: TetMesh,
         fixed: ArrayLike,
         *,
-        material: Material | None = None,
-        params: SolverParams | None = None,
-        stiffness_scale: ArrayLike | None = None,
-    ) -> None: ...
+        material: Material | None = ...,
+        params: SolverParams | None = ...,
+        stiffness_scale: ArrayLike | None = ...,
+    ) -> Simulator: ...
     @property
     def mesh(self) -> TetMesh: ...
     @property
@@ -123,7 +172,7 @@ class Simulator:
     @params.setter
     def params(self, value: SolverParams) -> None: ...
     def couple(
-        self, face: int, *, radius: float | None = None, x: ArrayLike | None = None
+        self, face: int, *, radius: float | None = ..., x: ArrayLike | None = ...
     ) -> None: ...
     def uncouple(self) -> None: ...
     @property
@@ -133,7 +182,7 @@ class Simulator:
     @property
     def free_vertices(self) -> NDArray[np.int64]: ...
     def solve(
-        self, x_prev: ArrayLike, p: ArrayLike, *, observation: PointCloudObservation | None = None
+        self, x_prev: ArrayLike, p: ArrayLike, *, observation: PointCloudObservation | None = ...
     ) -> NDArray[np.float64]: ...
     @property
     def last_registration_report(self) -> RegistrationReport | None: ...
@@ -143,30 +192,31 @@ class Simulator:
     def gradient(self, x: ArrayLike, p: ArrayLike) -> NDArray[np.float64]: ...
     def residual(self, x: ArrayLike, p: ArrayLike) -> float: ...
     def jacobian(
-        self, x: ArrayLike, p: ArrayLike, *, curvature: str = "exact"
+        self, x: ArrayLike, p: ArrayLike, *, curvature: str = ...
     ) -> NDArray[np.float64]: ...
     def hessian(
-        self, x: ArrayLike, p: ArrayLike, *, curvature: str = "exact"
+        self, x: ArrayLike, p: ArrayLike, *, curvature: str = ...
     ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64], int]: ...
     @property
     def last_jacobian_report(self) -> JacobianReport | None: ...
-    def attachment_jacobian(self, x: ArrayLike | None = None) -> AttachmentJacobian: ...
+    def attachment_jacobian(self, x: ArrayLike | None = ...) -> AttachmentJacobian: ...
     def candidate_jacobian(
-        self, h0: AttachmentJacobian, face: int, *, radius: float | None = None
+        self, h0: AttachmentJacobian, face: int, *, radius: float | None = ...
     ) -> NDArray[np.float64]: ...
     @property
     def characteristic_force(self) -> float: ...
 
+@final
 class Dissection:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         mesh: TetMesh,
         x: ArrayLike,
         q1: ArrayLike,
         q2: ArrayLike,
         *,
-        max_distance: float = 0.002,
-    ) -> None: ...
+        max_distance: float = ...,
+    ) -> Dissection: ...
     def points(self, x: ArrayLike) -> NDArray[np.float64]: ...
     @property
     def mesh(self) -> TetMesh: ...
@@ -179,6 +229,7 @@ class Dissection:
     @property
     def max_distance(self) -> float: ...
 
+@final
 class Observation:
     @property
     def values(self) -> NDArray[np.float64]: ...
@@ -195,18 +246,19 @@ class Observation:
     @property
     def n_pairs(self) -> int: ...
 
+@final
 class ExposureObjective:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         dissection: Dissection,
         x0: ArrayLike,
         *,
         radii: Sequence[float] = ...,
         ks: Sequence[float] = ...,
-        wedge_increase_deg: float = 45.0,
-        wedge_max_deg: float = 170.0,
-        stretch_gamma: float = 1.5,
-    ) -> None: ...
+        wedge_increase_deg: float = ...,
+        wedge_max_deg: float = ...,
+        stretch_gamma: float = ...,
+    ) -> ExposureObjective: ...
     def observe(self, x: ArrayLike) -> Observation: ...
     def error(self, x: ArrayLike) -> NDArray[np.float64]: ...
     def jacobian(self, x: ArrayLike) -> NDArray[np.float64]: ...
@@ -247,10 +299,11 @@ class ExposureObjective:
 
 # --- ray casting (medic_core::raycast) ---
 
+@final
 class Camera:
-    def __init__(
-        self, K: ArrayLike, width: int, height: int, world_from_camera: ArrayLike
-    ) -> None: ...
+    def __new__(
+        cls, K: ArrayLike, width: int, height: int, world_from_camera: ArrayLike
+    ) -> Camera: ...
     @staticmethod
     def look_at(
         eye: ArrayLike, target: ArrayLike, up: ArrayLike, K: ArrayLike, width: int, height: int
@@ -271,6 +324,7 @@ class Camera:
     def rays(self, pixels: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
     def stereo_right(self, baseline: float) -> Camera: ...
 
+@final
 class RenderResult:
     @property
     def depth(self) -> NDArray[np.float64]: ...
@@ -285,10 +339,11 @@ class RenderResult:
     @property
     def hit_count(self) -> int: ...
 
+@final
 class RaycastScene:
-    def __init__(
-        self, mesh: TetMesh, x: ArrayLike | None = None, *, rebuild_ratio: float = 1.5
-    ) -> None: ...
+    def __new__(
+        cls, mesh: TetMesh, x: ArrayLike | None = ..., *, rebuild_ratio: float = ...
+    ) -> RaycastScene: ...
     @property
     def mesh(self) -> TetMesh: ...
     @property
@@ -305,27 +360,28 @@ class RaycastScene:
     def refit_count(self) -> int: ...
     def update(self, x: ArrayLike) -> str: ...
     def rebuild(self) -> None: ...
-    def render(self, camera: Camera, *, stride: int = 1) -> RenderResult: ...
+    def render(self, camera: Camera, *, stride: int = ...) -> RenderResult: ...
     def visible_faces(
-        self, camera: Camera, *, mask: ArrayLike | None = None, stride: int = 4
+        self, camera: Camera, *, mask: ArrayLike | None = ..., stride: int = ...
     ) -> NDArray[np.bool_]: ...
     def pick(
         self, camera: Camera, pixel: ArrayLike
     ) -> tuple[int, NDArray[np.float64], NDArray[np.float64]] | None: ...
 
 def raycast(
-    mesh: TetMesh, x: ArrayLike | None, camera: Camera, stride: int = 1
+    mesh: TetMesh, x: ArrayLike | None, camera: Camera, stride: int = ...
 ) -> RenderResult: ...
 def visible_faces(
     mesh: TetMesh,
     x: ArrayLike | None,
     camera: Camera,
-    mask: ArrayLike | None = None,
-    stride: int = 4,
+    mask: ArrayLike | None = ...,
+    stride: int = ...,
 ) -> NDArray[np.bool_]: ...
 
+@final
 class Cylinder:
-    def __init__(self, start: ArrayLike, end: ArrayLike, radius: float) -> None: ...
+    def __new__(cls, start: ArrayLike, end: ArrayLike, radius: float) -> Cylinder: ...
     @property
     def start(self) -> NDArray[np.float64]: ...
     @property
@@ -333,6 +389,7 @@ class Cylinder:
     @property
     def radius(self) -> float: ...
 
+@final
 class StereoFrame:
     @property
     def left(self) -> NDArray[np.uint8]: ...
@@ -357,33 +414,34 @@ class StereoFrame:
     @property
     def light(self) -> NDArray[np.float64]: ...
 
+@final
 class StereoRenderer:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         *,
-        tissue_color: ArrayLike | None = None,
-        speckle_size: float = 0.001,
-        speckle_contrast: float = 0.45,
-        texture_seed: int = 0,
-        marker: ArrayLike | None = None,
-        marker_half_width: float = 0.003,
-        marker_color: ArrayLike | None = None,
-        ambient: float = 0.15,
-        diffuse: float = 0.85,
-        reference_distance: float = 0.09,
-        background: ArrayLike | None = None,
-        tool_color: ArrayLike | None = None,
-        noise_sigma: float = 2.0,
-        seed: int = 0,
-    ) -> None: ...
+        tissue_color: ArrayLike | None = ...,
+        speckle_size: float = ...,
+        speckle_contrast: float = ...,
+        texture_seed: int = ...,
+        marker: ArrayLike | None = ...,
+        marker_half_width: float = ...,
+        marker_color: ArrayLike | None = ...,
+        ambient: float = ...,
+        diffuse: float = ...,
+        reference_distance: float = ...,
+        background: ArrayLike | None = ...,
+        tool_color: ArrayLike | None = ...,
+        noise_sigma: float = ...,
+        seed: int = ...,
+    ) -> StereoRenderer: ...
     def render(
         self,
         scene: RaycastScene,
         left: Camera,
         right: Camera,
         *,
-        tools: Sequence[Cylinder] = (),
-        frame: int = 0,
+        tools: Sequence[Cylinder] = ...,
+        frame: int = ...,
     ) -> StereoFrame: ...
     @property
     def has_marker(self) -> bool: ...
@@ -394,6 +452,7 @@ class StereoRenderer:
 
 # --- assistance position selection (medic_core::aps) ---
 
+@final
 class Selection:
     @property
     def face(self) -> int: ...
@@ -428,22 +487,23 @@ def select_assistance_position(
     objective: ExposureObjective,
     visible: ArrayLike,
     *,
-    l_min: float = 0.005,
-    alpha: float = 0.1,
-    clearance: float = 0.0,
+    l_min: float = ...,
+    alpha: float = ...,
+    clearance: float = ...,
 ) -> Selection: ...
 
 # --- registration (medic_core::registration) ---
+@final
 class PointCloudObservation:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         points: ArrayLike,
         visible: ArrayLike,
         *,
-        weight: float = 1.0,
-        max_distance: float | None = None,
-        max_outer_iterations: int = 10,
-    ) -> None: ...
+        weight: float = ...,
+        max_distance: float | None = ...,
+        max_outer_iterations: int = ...,
+    ) -> PointCloudObservation: ...
     @property
     def points(self) -> NDArray[np.float64]: ...
     @property
@@ -451,6 +511,7 @@ class PointCloudObservation:
     @property
     def weight(self) -> float: ...
 
+@final
 class RegistrationReport:
     @property
     def outer_iterations(self) -> int: ...
@@ -466,6 +527,7 @@ class RegistrationReport:
     def fell_back(self) -> bool: ...
 
 # --- control (medic_core::control) ---
+@final
 class ControlStep:
     @property
     def dp(self) -> NDArray[np.float64]: ...
@@ -480,19 +542,20 @@ class ControlStep:
     @property
     def status(self) -> str: ...
 
+@final
 class Controller:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         *,
-        kp: float = 0.5,
-        kd: float = 0.05,
-        weights: Sequence[float] = (1.0, 0.5, 0.5),
-        damping: float = 0.05,
-        max_step: float = 0.0008,
-        tolerance: float = 0.02,
-        stall_steps: int = 6,
-        stall_ratio: float = 0.01,
-    ) -> None: ...
+        kp: float = ...,
+        kd: float = ...,
+        weights: Sequence[float] = ...,
+        damping: float = ...,
+        max_step: float = ...,
+        tolerance: float = ...,
+        stall_steps: int = ...,
+        stall_ratio: float = ...,
+    ) -> Controller: ...
     def step(self, error: ArrayLike, jacobian: ArrayLike, valid: ArrayLike) -> ControlStep: ...
     def reset(self) -> None: ...
     @property
