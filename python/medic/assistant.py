@@ -286,7 +286,11 @@ class Assistant:
 
     def pixel_point(self, points: np.ndarray, pixel: ArrayLike) -> np.ndarray:
         """The world point (3,) m seen at left-image ``pixel`` (row, column): the median depth of
-        the cloud points projecting within 2 px of it, along the pixel's ray."""
+        the cloud points projecting within 2 px of it, along the pixel's ray.
+
+        Raises:
+            PerceptionError: a malformed pixel, or no cloud point near it.
+        """
         pixel = np.asarray(pixel, dtype=np.float64).reshape(-1)
         if pixel.shape != (2,) or not np.all(np.isfinite(pixel)):
             raise PerceptionError(f"a target pixel must be (row, column), got {pixel}")
@@ -321,7 +325,12 @@ class Assistant:
         tool moves above the line's start at a safe height (``approach_standoff`` over the
         highest model vertex), down to ``approach_standoff`` from the face, then along the line
         in steps of at most ``max_step`` to ``press_depth`` past the modelled surface; the model
-        is coupled and the contact marked on the stream (DESIGN.md §5: no force sensing)."""
+        is coupled and the contact marked on the stream (DESIGN.md §5: no force sensing).
+
+        Raises:
+            MedicError: no fresh request; GeometryError: no free approach line;
+            SafetyViolation, RobotError: from the stream (the arm is held).
+        """
         if self.status != "requested":
             raise MedicError(f"approach() needs a fresh request(), the assistant is {self.status}")
         p = self.params
@@ -351,7 +360,11 @@ class Assistant:
     def release(self) -> None:
         """Lifts the tool ``approach_standoff`` off the tissue along the contact normal, forgets
         the contact on the stream and lets the model relax uncoupled (after an assistance, before
-        the operator cuts, or before a re-grasp)."""
+        the operator cuts, or before a re-grasp).
+
+        Raises:
+            MedicError: no contact to release; SafetyViolation, RobotError: from the stream.
+        """
         if self._controller is None:
             raise MedicError(f"release() needs a contact, the assistant is {self.status}")
         p_model = self.model_position()
@@ -369,7 +382,12 @@ class Assistant:
         ``approach_standoff`` off along the contact normal, releases the model's coupling and
         lets the model relax, re-runs APS on that state among the faces at least ``l_min`` from
         the last contact, and leaves the assistant ready for :meth:`approach`. The step budget
-        carries on."""
+        carries on.
+
+        Raises:
+            MedicError: the assistant has not stalled; GeometryError: no candidate face left;
+            SafetyViolation, RobotError: from the stream.
+        """
         if self.status != "stalled":
             raise MedicError(f"regrasp() follows a stall, the assistant is {self.status}")
         p = self.params

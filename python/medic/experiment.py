@@ -81,7 +81,11 @@ class TrialSpec:
 
 def parse_sweep(text: str | None) -> tuple[str, list[float]] | None:
     """``"alpha=0.01,0.1,1"`` → ``("alpha", [0.01, 0.1, 1])`` (a ``[params]`` key; values
-    written as integers stay integers, for integer keys such as ``steps``)."""
+    written as integers stay integers, for integer keys such as ``steps``).
+
+    Raises:
+        ParameterError: not ``key=number,number,...``.
+    """
     if text is None:
         return None
     key, _, values = text.partition("=")
@@ -104,7 +108,11 @@ def _number(text: str) -> float:
 def trial_specs(
     table: str, trials: int, sweep: tuple[str, list[float]] | None = None
 ) -> list[TrialSpec]:
-    """Every trial of ``table`` with seeds 0 … trials − 1, rows × sweep values."""
+    """Every trial of ``table`` with seeds 0 … trials − 1, rows × sweep values.
+
+    Raises:
+        ParameterError: an unknown table or fewer than 2 trials.
+    """
     if table not in TABLES:
         raise ParameterError(f"unknown table {table!r}; choose from {sorted(TABLES)}")
     if trials < 2:

@@ -109,7 +109,11 @@ class StereoCamera:
     @classmethod
     def from_cameras(cls, left: Camera, right: Camera, **kwargs: object) -> StereoCamera:
         """The distortion-free rig of two :class:`medic.Camera` (e.g. ``left`` and
-        ``left.stereo_right(baseline)`` of the simulated endoscope)."""
+        ``left.stereo_right(baseline)`` of the simulated endoscope).
+
+        Raises:
+            GeometryError: cameras of different sizes (and as :class:`StereoCamera`).
+        """
         if left.size != right.size:
             raise GeometryError(f"camera sizes differ: {left.size} and {right.size}")
         right_from_left = np.linalg.inv(right.world_from_camera) @ left.world_from_camera

@@ -69,7 +69,8 @@ class VirtualClock:
         self.advance(max(0.0, _finite(seconds, "seconds")))
 
     def advance(self, seconds: float) -> None:
-        """Advance the time by ``seconds`` ≥ 0 (s)."""
+        """Advance the time by ``seconds`` ≥ 0 (s); ParameterError for a negative or
+        non-finite amount."""
         seconds = _finite(seconds, "seconds")
         if seconds < 0.0:
             raise ParameterError(f"a clock cannot go back: advance({seconds})")

@@ -119,7 +119,7 @@ class DvrkPSM:
         return self._read("setpoint_cp")[0]
 
     def servo_cp(self, base_from_tip: ArrayLike) -> None:
-        """Send one setpoint (4×4, m) via the client's ``servo_cp``."""
+        """Send one setpoint (4×4, m) via the client's ``servo_cp``; RobotError if it fails."""
         frame = pose_to_kdl(as_pose(base_from_tip, "base_from_tip"), self._frame_module())
         try:
             self.client.servo_cp(frame)
@@ -127,7 +127,8 @@ class DvrkPSM:
             raise RobotError(f"{self.arm} servo_cp failed: {exc}") from exc
 
     def move_cp(self, base_from_tip: ArrayLike) -> DvrkMoveHandle:
-        """Start the arm's planned trajectory to ``base_from_tip`` (4×4, m)."""
+        """Start the arm's planned trajectory to ``base_from_tip`` (4×4, m); RobotError if the
+        client fails."""
         frame = pose_to_kdl(as_pose(base_from_tip, "base_from_tip"), self._frame_module())
         try:
             handle = self.client.move_cp(frame)
@@ -136,7 +137,7 @@ class DvrkPSM:
         return DvrkMoveHandle(handle, self.arm)
 
     def hold(self) -> None:
-        """Hold the arm where it is (client ``hold``)."""
+        """Hold the arm where it is (client ``hold``); RobotError if the client fails."""
         try:
             self.client.hold()
         except Exception as exc:
@@ -163,7 +164,8 @@ class DvrkMoveHandle:
         self._done = False
 
     def wait(self, timeout: float | None = None) -> bool:
-        """Block until the move ends or ``timeout`` (s, default the client's); True if it ended."""
+        """Block until the move ends or ``timeout`` (s, default the client's); True if it ended.
+        RobotError if the client fails."""
         try:
             result = self._handle.wait() if timeout is None else self._handle.wait(timeout=timeout)
         except Exception as exc:
@@ -172,7 +174,8 @@ class DvrkMoveHandle:
         return self._done
 
     def is_busy(self) -> bool:
-        """True while the move runs (the client's ``is_busy`` when it has one)."""
+        """True while the move runs (the client's ``is_busy`` when it has one); RobotError if
+        the client fails."""
         busy = getattr(self._handle, "is_busy", None)
         if busy is None:
             return not self._done

@@ -117,6 +117,8 @@ class CommandStream:
 
     @limits.setter
     def limits(self, limits: SafetyLimits) -> None:
+        """Replace the limits (recorded); ParameterError for anything but SafetyLimits or a
+        speed above the new max_speed."""
         if not isinstance(limits, SafetyLimits):
             raise ParameterError("limits must be a SafetyLimits")
         self._check_speed(limits)
@@ -213,7 +215,8 @@ class CommandStream:
         return target.copy()
 
     def mark_contact(self, p_world: ArrayLike | None = None) -> np.ndarray:
-        """Set the contact point (m, world; default the current setpoint) and return it."""
+        """Set the contact point (m, world; default the current setpoint) and return it;
+        ParameterError for a non-finite point, RobotError when the arm cannot be read."""
         with self._lock:
             if p_world is None:
                 self._ensure_synced({"op": "mark_contact"})
@@ -282,7 +285,8 @@ class CommandStream:
 
     def start_watchdog(self, period: float | None = None) -> None:
         """Run :meth:`watchdog_check` every ``period`` s (default a quarter of the limit) on a
-        daemon thread sleeping on the stream's clock: for real clocks, not virtual ones."""
+        daemon thread sleeping on the stream's clock: for real clocks, not virtual ones;
+        ParameterError for a period that is not finite and > 0."""
         if self._watchdog_thread is not None:
             return
         if period is None:
