@@ -31,6 +31,9 @@ SUCCESS_RHO = 1.25
 """ρ above which a trial succeeds (paper §V-A)."""
 MIN_MARKER_PIXELS = 200
 """Fewest marker pixels in the first image for a valid trial (DESIGN.md §7)."""
+REGRASP_BELOW = 0.5
+"""``medic-regrasp`` re-grasps after a stall only when the mean wedge angle rose by less than
+this fraction of ``wedge_increase_deg``."""
 HINGE_ANGLE_DEG = 45.0
 """Total opening of the ``hinge`` baseline (paper §V-A)."""
 
@@ -166,8 +169,16 @@ def assist(
 
 
 def _can_regrasp(assistant: Assistant, params: AssistantParams) -> bool:
-    """A stall with steps of the budget left."""
-    return assistant.status == "stalled" and len(assistant.records) < params.steps
+    """A stall with steps of the budget left that left the model's mean wedge short of
+    :data:`REGRASP_BELOW` of the requested increase (a stall after a good opening is kept:
+    releasing would lose it)."""
+    if assistant.status != "stalled" or len(assistant.records) >= params.steps:
+        return False
+    initial = _mean(assistant.initial_wedge_deg)
+    wedges = [r.wedge_mean_deg for r in assistant.records if r.wedge_mean_deg is not None]
+    if initial is None or not wedges:
+        return True
+    return wedges[-1] - initial < REGRASP_BELOW * params.wedge_increase_deg
 
 
 def _hinge_plan(assistant: Assistant, params: AssistantParams) -> HingePlan:
