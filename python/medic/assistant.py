@@ -81,7 +81,6 @@ class AssistantParams:
     friction_cone: float | None = 0.5
     """Tangential/normal ratio of the displacement since contact that steps keep within (None:
     no limit, the paper's rigid coupling): a pushed contact slips outside its friction cone."""
-    """Steps without progress that end the servoing as stalled."""
     registration_weight: float = 1.0
     registration_iterations: int = 1
     """Outer (correspondence) iterations per registered solve; each frame continues from the
@@ -100,9 +99,9 @@ class AssistantParams:
     shape_modulus: float = 5e3
     visibility_stride: int = 4
     max_held_frames: int = 10
+    """Held frames in a row (missing or bad data) after which the loop ends as "failed"."""
     max_nan_fraction: float = 0.5
     """A cloud with more than this fraction of non-finite points is taken as corrupt."""
-    """Held frames in a row (missing or bad data) after which the loop ends as "failed"."""
     divergence_factor: float = 2.0
     """A registered solve whose total energy exceeds this multiple of the last one's is taken
     as diverged (bad data) and the step is held."""
