@@ -357,8 +357,9 @@ class Assistant:
         self.status = "in contact"
 
     def release(self) -> None:
-        """Lifts the tool ``approach_standoff`` off the tissue along the contact normal, forgets
-        the contact on the stream and lets the model relax uncoupled (after an assistance, before
+        """Lifts the tool along the contact normal back past the modelled surface and
+        ``approach_standoff`` beyond, forgets the contact on the stream and lets the model relax
+        uncoupled (after an assistance, before
         the operator cuts, or before a re-grasp).
 
         Raises:
@@ -367,9 +368,9 @@ class Assistant:
         if self._controller is None:
             raise MedicError(f"release() needs a contact, the assistant is {self.status}")
         p_model = self.model_position()
-        self.stream.move_to(
-            self.stream.position() + self.params.approach_standoff * self.contact_normal
-        )
+        press = max(0.0, -float((p_model - self.p0) @ self.contact_normal))
+        lift = press + self.params.approach_standoff
+        self.stream.move_to(self.stream.position() + lift * self.contact_normal)
         self.stream.clear_contact()
         self.simulator.uncouple()
         self.x = self.simulator.solve(self.x, p_model)

@@ -74,7 +74,7 @@ def run_session(
         sub = None if out is None else Path(out) / f"request_{k}"
         result = assist(world, assistant, scene, q, sub)
         assistant.release()
-        world.frame()  # the truth sees the tool leave
+        world.frame()  # the truth sees the tool leave (a release, or it was already free)
         result["cut_tets"] = world.cut(
             *q, depth=scene.session.cut_depth, width=scene.session.cut_width
         )
