@@ -226,9 +226,15 @@ def _execute(
         if ray_address is not None:
             yield from _on_ray(specs, ray_address, bar.update)
             return
+        import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+        # Spawned, not forked: a fork copies the parent's Rayon pool without its threads, and the
+        # child's first parallel core call then waits for them forever.
+        spawn = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(
+            max_workers=workers or os.cpu_count() or 1, mp_context=spawn
+        ) as pool:
             futures = {pool.submit(run_spec, s): s for s in specs}
             for future in as_completed(futures):
                 bar.update()
