@@ -277,8 +277,8 @@ def test_bad_targets_raise(ends, error, message):
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"radii": (0.003, 0.0)}, "radius must be finite and > 0"),
-        ({"radii": (-0.003,)}, "radius must be finite and > 0"),
+        ({"radii": (0.003, 0.0)}, "radius must be finite and >= 1e-6 m"),
+        ({"radii": (-0.003,)}, "radius must be finite and >= 1e-6 m"),
         ({"radii": ()}, "radii must not be empty"),
         ({"ks": []}, "ks must not be empty"),
         ({"ks": (0.0, 1.2)}, r"k must be in \[0, 1\]"),
