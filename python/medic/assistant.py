@@ -17,7 +17,7 @@ modelled surface on its approach.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -614,12 +614,6 @@ class Assistant:
         except SolverError:
             record.fallbacks.append("J_d from the PSD-projected Hessian (exact one not PD)")
             return self.simulator.jacobian(x, p_model, curvature="projected")
-
-    def run(self, frames: Callable[[], tuple[np.ndarray, np.ndarray]]) -> list[StepRecord]:
-        """Steps on ``frames()`` until :attr:`done`; returns the records."""
-        while not self.done:
-            self.step(*frames())
-        return self.records
 
 
 @contextmanager

@@ -41,10 +41,10 @@ HINGE_ANGLE_DEG = 45.0
 def run_trial(scene: Scene, *, seed: int = 0, out: Path | None = None) -> dict[str, Any]:
     """Runs ``scene`` with its method and ``seed``; returns the result (and writes
     ``result.json``, the PSM log and the figures into ``out`` when given)."""
-    world, assistant, stream = _set_up(scene, seed, out)
+    world, assistant = _set_up(scene, seed, out)
     q = np.array([scene.dissection.q1, scene.dissection.q2])
     result = assist(world, assistant, scene, q, out)
-    stream.close()
+    assistant.stream.close()
     return result
 
 
@@ -66,7 +66,7 @@ def run_session(
         raise ParameterError(
             f"requests must be in 1..{len(targets)} (the scene's [session] targets), got {requests}"
         )
-    world, assistant, stream = _set_up(scene, seed, out)
+    world, assistant = _set_up(scene, seed, out)
     results = []
     for k, target in enumerate(targets[:requests], start=1):
         q = np.array(target)
@@ -80,15 +80,15 @@ def run_session(
         )
         result["request"] = k
         results.append(result)
-    stream.close()
+    assistant.stream.close()
     if out is not None:
         slim = [{k: v for k, v in r.items() if k != "records"} for r in results]
         (Path(out) / "session.json").write_text(json.dumps(slim, indent=2))
     return results
 
 
-def _set_up(scene: Scene, seed: int, out: Path | None) -> tuple[PhantomWorld, Assistant, Any]:
-    """The world of ``seed``, a recorded command stream and the assistant of the scene's method."""
+def _set_up(scene: Scene, seed: int, out: Path | None) -> tuple[PhantomWorld, Assistant]:
+    """The world of ``seed`` and the assistant of the scene's method on a recorded stream."""
     world = PhantomWorld(scene, seed=seed)
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
@@ -100,7 +100,7 @@ def _set_up(scene: Scene, seed: int, out: Path | None) -> tuple[PhantomWorld, As
         q = (scene.dissection.q1, scene.dissection.q2)
         assist_point = default_fixed_point(*q) if fixed is None else np.asarray(fixed)
     params = AssistantParams.from_scene(scene)
-    return world, Assistant(stream, world.stereo, params=params, assist_point=assist_point), stream
+    return world, Assistant(stream, world.stereo, params=params, assist_point=assist_point)
 
 
 def assist(

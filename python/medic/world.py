@@ -163,14 +163,7 @@ class PhantomWorld:
         self.left_camera = _jitter(_left_camera(scene), rng, w.camera_jitter, w.camera_jitter_deg)
         self.right_camera = self.left_camera.stereo_right(float(scene.camera.baseline))
         d = scene.dissection
-        self.target = np.array([d.q1, d.q2], dtype=np.float64)
-        """The dissection target's end points (2, 3) m (the marker band's axis)."""
-        self.renderer = StereoRenderer(
-            marker=np.array([d.q1, d.q2], dtype=np.float64),
-            marker_half_width=float(d.marker_half_width),
-            noise_sigma=float(w.noise_sigma),
-            seed=self.seed,
-        )
+        self.mark_target(d.q1, d.q2)
         self._raycast = RaycastScene(self.truth_mesh, rest)
         self.contact = ContactModel(self.sim, rest, mu=mu)
         """The contact model (state, loads, events)."""
@@ -287,9 +280,10 @@ class PhantomWorld:
         return self.last_frame.left, self.last_frame.right
 
     def mark_target(self, q1: ArrayLike, q2: ArrayLike) -> None:
-        """Paints the marker band along the new target q1–q2 (world m; in the rest frame's
-        material coordinates) instead of the scene's, for the next request of a session."""
+        """Paints the marker band along the target q1–q2 (world m; in the rest frame's material
+        coordinates): the scene's at the start, each request's own in a session."""
         self.target = np.array([q1, q2], dtype=np.float64)
+        """The dissection target's end points (2, 3) m (the marker band's axis)."""
         self.renderer = StereoRenderer(
             marker=self.target,
             marker_half_width=float(self.scene.dissection.marker_half_width),
