@@ -170,3 +170,40 @@ def test_tool_releasing_the_tissue_ends_the_run_as_contact_lost(loop):
     assert assistant.status == "contact lost"
     assert record.events[-1]["kind"] == "contact lost" and not record.commanded
     assert arm.servo_calls == before
+
+
+def test_tool_slipping_along_the_tissue_recouples_and_servoing_goes_on(loop):
+    """The arm is moved 6 mm along the groove behind the controller's back: the world's tool
+    slips (its tangential load beats μ times the normal load) and presses a new face. The loop
+    sees a registered state that cannot hold the contact, finds the tip still inside the tissue
+    registered free, re-couples the model where the tip presses, holds that frame with a "slip"
+    event, and commands again once the re-coupled model holds the contact."""
+    world, arm, assistant = loop
+    old_face = assistant.contact_face
+    events = len(world.events)
+    along = np.array([0.0, 1.0, 0.0])
+    along -= (along @ assistant.contact_normal) * assistant.contact_normal
+    assistant.stream.move_to(assistant.stream.position() + 0.006 * along / np.linalg.norm(along))
+    before = arm.servo_calls
+    record = assistant.step(*world.frame())
+    assert [e["kind"] for e in world.events[events:]] == ["slip"]
+    assert world.events[events]["new_face"] is not None  # the truth keeps a contact
+    assert not record.commanded and arm.servo_calls == before
+    slip = record.events[-1]
+    assert slip["kind"] == "slip" and slip["face"] == old_face
+    assert slip["tangential_load"] > assistant.params.slip_ratio * slip["normal_load"]
+    assert assistant.contact_face == slip["new_face"] != old_face
+    # The new contact point is where the tip presses the tissue registered free: within the
+    # press depth and the 1 mm voxel of the measured tip, along the contact normal.
+    offset = assistant.stream.measured_position() - np.array(slip["new_point"])
+    assert 0.0 < -(offset @ assistant.contact_normal) < 0.005
+    assert assistant.status == "in contact" and not assistant.done
+    # The re-coupled model settles within a few frames (each held with a re-coupling of its
+    # own, no command), then servoing resumes.
+    for _ in range(4):
+        record = assistant.step(*world.frame())
+        if record.commanded:
+            break
+        assert arm.servo_calls == before and record.events[-1]["kind"] == "slip"
+    assert record.commanded and arm.servo_calls > before
+    assert assistant.status == "in contact"

@@ -46,7 +46,7 @@ from medic._core import (
     TetMesh,
     select_assistance_position,
 )
-from medic.contact import SurfaceIndex
+from medic.contact import SurfaceIndex, pressed_face
 from medic.perception import ColorSegmenter, Segmenter, StereoCamera, voxel_downsample
 from medic.psm import CommandStream
 from medic.reconstruction import reconstruct
@@ -55,7 +55,7 @@ __all__ = ["Assistant", "AssistantParams", "ContactLost", "StepRecord"]
 
 
 class ContactLost(MedicError):
-    """The registered tissue no longer bears on the tool (it slipped off or released)."""
+    """The registered tissue no longer bears on the tool: the tool released it or slipped off."""
 
 
 @dataclass(frozen=True)
@@ -78,6 +78,10 @@ class AssistantParams:
     steps: int = 40
     stall_steps: int = 6
     """Steps without progress that end the servoing as stalled."""
+    slip_ratio: float = 2.0
+    """A registered state whose tangential load on the tool exceeds this multiple of its normal
+    load (or that pulls on the tool) cannot hold a pushed contact: the tool slipped or released
+    (the loop re-checks the contact). Normal servoing on P1–P3 stays below 1.2."""
     friction_cone: float | None = 0.5
     """Tangential/normal ratio of the displacement since contact that steps keep within (None:
     no limit, the paper's rigid coupling): a pushed contact slips outside its friction cone."""
@@ -346,6 +350,8 @@ class Assistant:
         for _ in range(n_steps):
             self.stream.step(-direction * travel / n_steps)
         self.simulator.couple(self.assist_face, radius=p.contact_radius, x=self.x)
+        self.contact_face = self.assist_face
+        """The surface face the model is coupled at (the assistance face until a slip)."""
         self.p0 = self.simulator.p0
         self.contact_normal = direction
         self.surface_tip = surface
@@ -421,8 +427,10 @@ class Assistant:
             f"tissue within approach_standoff = {reach} m"
         )
 
-    def _face_normal(self, face: int) -> np.ndarray:
-        a, b, c = self.x[self.simulator.mesh.surface_faces[face]]
+    def _face_normal(self, face: int, x: np.ndarray | None = None) -> np.ndarray:
+        """The outward unit normal of surface face ``face`` at ``x`` (default: the model's
+        current state)."""
+        a, b, c = (self.x if x is None else x)[self.simulator.mesh.surface_faces[face]]
         n = np.cross(b - a, c - a)
         return n / np.linalg.norm(n)
 
@@ -455,8 +463,11 @@ class Assistant:
         record's events, and the loop goes on with the next frame; after
         ``max_held_frames`` held frames in a row it ends as "failed". An arm fault or a safety
         refusal ends it at once as "robot fault" (the stream stays held; resuming is the
-        operator's decision); a registered state that pulls on the tool ends it as "contact
-        lost" (the tool slipped off or released the tissue).
+        operator's decision). A registered state that cannot hold a pushed contact (it pulls
+        on the tool, or its tangential load exceeds ``slip_ratio`` times the normal load) is
+        re-checked uncoupled: a tool tip still inside the tissue slipped (the model is
+        re-coupled where it presses, the frame held with a "slip" event, servoing goes on);
+        otherwise the run ends as "contact lost".
         """
         if self._controller is None or self.done:
             raise MedicError(f"step() needs a request() and approach() first ({self.status})")
@@ -540,13 +551,11 @@ class Assistant:
             )
         self._registration_energy = energy
         self.x = x
-        load = self._contact_load(x, p_model)
-        record.solver["normal_load"] = load
-        if load < 0.0:
-            raise ContactLost(
-                f"contact lost: the registered tissue pulls on the tool ({load:.4f} N along the "
-                "contact normal); a pushed contact releases there"
-            )
+        load, tangential = self._contact_loads(x, p_model)
+        record.solver["normal_load"], record.solver["tangential_load"] = load, tangential
+        if load < 0.0 or tangential > self.params.slip_ratio * load:
+            self._recheck_contact(observation, load, tangential, record)
+            return
         with _timed(timings, "jacobian"):
             j_d = self._jacobian(x, p_model, record)
         with _timed(timings, "objective"):
@@ -587,12 +596,60 @@ class Assistant:
         record.fallbacks.append(f"pressed {extra * 1e3:.2f} mm more to stay in the friction cone")
         return adjusted
 
-    def _contact_load(self, x: np.ndarray, p_model: np.ndarray) -> float:
-        """The normal load (N) the registered state puts on the tool: −(Σ over the coupled
-        vertices of ∂E/∂x)·n, n the contact normal; < 0 when the observed tissue has left the
-        tool (the simulated world's release test, DESIGN.md §5, seen from the model)."""
+    def _contact_loads(self, x: np.ndarray, p_model: np.ndarray) -> tuple[float, float]:
+        """The normal and tangential loads (N) the registered state puts on the tool: with f the
+        sum over the coupled vertices of ∂E/∂x and n the coupled face's outward normal at x,
+        N = −f·n (< 0: the observed tissue has left the tool) and T = |f + N n| — the simulated
+        world's release and slip tests (DESIGN.md §5) seen from the model."""
         force = self.simulator.gradient(x, p_model)[self.simulator.coupled_vertices].sum(axis=0)
-        return float(-(force @ self.contact_normal))
+        n = self._face_normal(self.contact_face, x)
+        normal = float(-(force @ n))
+        return normal, float(np.linalg.norm(force + normal * n))
+
+    def _recheck_contact(
+        self,
+        observation: PointCloudObservation,
+        load: float,
+        tangential: float,
+        record: StepRecord,
+    ) -> None:
+        """The registered state cannot hold a pushed contact (loads ``load``, ``tangential``
+        N): the model is registered again uncoupled to the same cloud. If the measured tip lies
+        inside that tissue, the tool slipped: the model is re-coupled at the face the tip
+        presses (found as the world finds it, along the contact normal), this frame is held
+        with a "slip" event, and servoing goes on from the new contact. Otherwise (or when the
+        uncoupled solve fails) the contact is lost: :class:`ContactLost`."""
+        sim, p = self.simulator, self.params
+        old_face = self.contact_face
+        sim.uncouple()
+        tip = self.stream.measured_position()
+        x = sim.solve(self.x, tip, observation=observation)
+        pressed = None
+        if sim.last_report.converged:
+            self.x = x
+            probe = p.approach_standoff + p.press_depth
+            pressed = pressed_face(sim.mesh, x, tip, self.contact_normal, probe_depth=probe)
+        if pressed is None:
+            raise ContactLost(
+                f"contact lost: the registered tissue does not hold the tool (normal load "
+                f"{load:.4f} N, tangential {tangential:.4f} N) and, registered free, does not "
+                "reach the tool tip"
+            )
+        face, point = pressed
+        sim.couple(face, radius=p.contact_radius, x=x)
+        self.p0, self.surface_tip, self.contact_face = sim.p0, point, face
+        self._registration_energy = None
+        self._controller = p.controller()
+        record.events.append(
+            {
+                "kind": "slip",
+                "face": old_face,
+                "new_face": face,
+                "new_point": point.tolist(),
+                "normal_load": load,
+                "tangential_load": tangential,
+            }
+        )
 
     def _finite_cloud(self, points: np.ndarray, record: StepRecord) -> np.ndarray:
         """The finite rows of the cloud; a frame where more than ``max_nan_fraction`` of them

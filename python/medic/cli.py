@@ -45,6 +45,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="rows for each value of a [params] key, e.g. alpha=0.01,0.1,1",
     )
     experiment.add_argument("--quiet", action="store_true", help="no progress bar")
+    bench = commands.add_parser("bench", help="every hot path next to its peers, one table")
+    bench.add_argument(
+        "--quick",
+        action="store_true",
+        help="built-in peers and Embree only; no Newton, CHOLMOD, control iteration, scaling",
+    )
+    bench.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    bench.add_argument("--repeats", type=int, default=5, help="timed calls per median")
     replay = commands.add_parser(
         "replay", help="re-drive a SimulatedPSM from a PSM log and report divergence"
     )
@@ -85,6 +93,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             sweep=parse_sweep(args.sweep),
             progress=not args.quiet,
         )
+    elif args.command == "bench":
+        from medic.bench import write_bench
+
+        write_bench(quick=args.quick, repeats=args.repeats, json_path=args.json)
     elif args.command == "replay":
         return run_replay(args)
     return 0

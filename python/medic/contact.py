@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike
 
 from medic._core import ParameterError, Simulator, TetMesh
 
-__all__ = ["ContactModel", "SurfaceIndex", "point_in_mesh"]
+__all__ = ["ContactModel", "SurfaceIndex", "point_in_mesh", "pressed_face"]
 
 _EPS = 1e-14
 
@@ -109,6 +109,29 @@ def point_in_mesh(
         return False
     lam = np.linalg.solve(m[good], rhs[good])[:, :, 0]
     return bool(np.any(np.all(lam >= -1e-9, axis=1) & (lam.sum(axis=1) <= 1.0 + 1e-9)))
+
+
+def pressed_face(
+    mesh: TetMesh, x: ArrayLike, tip: ArrayLike, n: ArrayLike, *, probe_depth: float
+) -> tuple[int, np.ndarray] | None:
+    """The face a tool tip (3,) m inside the tissue at state ``x`` presses, and the point where
+    it does: the first face crossed by the segment from tip + n·``probe_depth`` to the tip (n
+    the contact's outward unit normal; failing that, the entering crossing nearest the tip on
+    the segment from tip + n·1 m). None when the tip is not inside the tissue."""
+    tip = np.asarray(tip, dtype=np.float64)
+    n = np.asarray(n, dtype=np.float64)
+    if not point_in_mesh(mesh, x, tip):
+        return None
+    surface = SurfaceIndex(mesh, x)
+    hits = surface.segment_hits(tip + probe_depth * n, tip)
+    if hits:
+        _, face, point = hits[0]
+        return face, point
+    far = surface.segment_hits(tip + n, tip)  # deeper than the probe
+    if not far:
+        return None
+    _, face, point = far[-1]
+    return face, point
 
 
 class ContactModel:
@@ -230,17 +253,10 @@ class ContactModel:
         return x
 
     def _recouple(self, tip: np.ndarray, n: np.ndarray) -> int | None:
-        if not point_in_mesh(self.mesh, self.x, tip):
+        pressed = pressed_face(self.mesh, self.x, tip, n, probe_depth=self.probe_depth)
+        if pressed is None:
             return None
-        hits = self.surface.segment_hits(tip + self.probe_depth * n, tip)
-        if hits:
-            _, face, point = hits[0]
-        else:  # deeper than the probe: the crossing nearest the tip along −n from outside
-            far = self.surface.segment_hits(tip + n, tip)
-            if not far:
-                return None
-            _, face, point = far[-1]
-        self._couple(face, point)
+        self._couple(*pressed)
         return self.face
 
     def _normal(self, x: np.ndarray, face: int) -> np.ndarray:

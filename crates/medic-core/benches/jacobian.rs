@@ -1,0 +1,38 @@
+//! J_d = dx/dp at the pushed equilibrium of the default model phantom: with a fresh numeric
+//! factorization of the exact Hessian (the symbolic analysis reused), and reusing the last
+//! factorization as the CG preconditioner one 0.8 mm step later (the control loop's case).
+mod common;
+
+use common::{Scenario, CELL};
+use criterion::{criterion_group, criterion_main, Criterion};
+use medic_core::dynamics::Method;
+
+fn jacobian(c: &mut Criterion) {
+    let scenario = Scenario::new(CELL);
+    let mut group = c.benchmark_group("jacobian");
+    let mut simulator = scenario.coupled(Method::Newton);
+    group.bench_function("fresh factorization", |b| {
+        b.iter(|| {
+            // Re-coupling the same face drops the stored factorization.
+            simulator
+                .couple(scenario.mesh.vertices(), scenario.face, None)
+                .unwrap();
+            simulator.jacobian(&scenario.x, &scenario.p).unwrap()
+        })
+    });
+    let next = scenario.next_p();
+    let mut simulator = scenario.coupled(Method::Newton);
+    simulator.jacobian(&scenario.x, &scenario.p).unwrap();
+    let x_next = simulator.solve(&scenario.x, &next).unwrap();
+    group.bench_function("reused factorization (CG)", |b| {
+        b.iter(|| simulator.jacobian(&x_next, &next).unwrap())
+    });
+    group.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20);
+    targets = jacobian
+}
+criterion_main!(benches);

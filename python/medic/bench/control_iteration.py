@@ -1,0 +1,69 @@
+"""The control iteration's cost (DESIGN.md §4 budget): visibility + registered solve + J_d +
+J_O + control per step, perception excluded, over a 40-step push of the full method in the
+simulated P1 world (stall detection off), refactorizations included — on the default model
+phantom given to the Assistant as its model, and on the model the loop reconstructs."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import medic
+from medic.bench.table import Row
+from medic.demo import builtin_scene
+from medic.world import PhantomWorld
+
+STAGES = ("visibility", "registration", "jacobian", "objective", "control")
+"""The StepRecord timings that make up a control iteration."""
+STEPS = 40
+MODELS = ("default model phantom", "reconstructed P1 model")
+
+
+def push(model_name: str, steps: int = STEPS) -> tuple[medic.Assistant, list[medic.StepRecord]]:
+    """A ``steps``-step push of the full method in the P1 world (seed 0) with ``model_name``
+    (one of MODELS) as the controller's model; the assistant and its non-held records."""
+    scene = builtin_scene("p1").with_overrides({"params.steps": steps})
+    world = PhantomWorld(scene, seed=0)
+    params = medic.AssistantParams.from_scene(scene)
+    params = type(params)(**{**params.__dict__, "stall_steps": 10 * steps})
+    assistant = medic.Assistant(world.stream(), world.stereo, params=params)
+    left, right = world.frame()
+    q = np.array([scene.dissection.q1, scene.dissection.q2])
+    pixels = world.left_camera.project(q)[:, ::-1]
+    model = None
+    if model_name == MODELS[0]:
+        phantom = medic.mesh.groove_phantom(scene.phantom.angle_deg, cell=0.005)
+        model = (phantom.mesh, phantom.fixed)
+    assistant.request(left, right, *pixels, model=model)
+    assistant.approach()
+    while not assistant.done:
+        assistant.step(*world.frame())
+    return assistant, [r for r in assistant.records if r.status != "held"]
+
+
+def per_stage_ms(records: list[medic.StepRecord]) -> dict[str, np.ndarray]:
+    """Each stage's time per step (ms), and their sum as "control iteration"."""
+    stages = {s: np.array([r.timings_ms[s] for r in records]) for s in STAGES}
+    return {**stages, "control iteration": sum(stages.values())}
+
+
+def control_iteration(steps: int = STEPS) -> list[Row]:
+    """One row per model: the mean control iteration over the push (max and the J_d
+    fall-backs in the note)."""
+    rows = []
+    for name in MODELS:
+        assistant, records = push(name, steps)
+        mesh = assistant.simulator.mesh
+        total = per_stage_ms(records)["control iteration"]
+        fallbacks = sum(bool(r.fallbacks) for r in records)
+        rows.append(
+            Row(
+                "control_iteration",
+                f"{name} ({mesh.n_tets} tets)",
+                f"mean over a {len(records)}-step push",
+                float(total.mean()),
+                note=f"max {total.max():.1f} ms; J_d fall-back in {fallbacks} steps",
+                budget_ms=33.0,
+                tets=mesh.n_tets,
+            )
+        )
+    return rows
