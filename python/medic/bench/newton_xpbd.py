@@ -106,6 +106,7 @@ def _import_newton() -> tuple[ModuleType, ModuleType]:
             f"'newton' imported from {getattr(newton, '__file__', '?')} is not NVIDIA Newton "
             '(a local module shadowing it?): pip install "medic[bench]"'
         )
+    wp.config.quiet = True  # warp's start-up banner would interleave with the bench table
     return newton, wp
 
 

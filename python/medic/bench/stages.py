@@ -238,11 +238,12 @@ def aps(case: Case, *, quick: bool, repeats: int) -> list[Row]:
         Row(
             "aps",
             case.label,
-            f"all {len(candidates)} candidates",
+            "all candidates",
             ours_ms,
             "naive (a factorization per candidate)",
             per_candidate * len(candidates) * 1e3,
-            f"the same candidates' J_avg; the peer timed on {len(sample)} of them, extrapolated",
+            f"{len(candidates)} candidates, the same J_avg each; the peer timed on "
+            f"{len(sample)} of them, extrapolated",
             budget_ms=150.0,
             tets=case.mesh.n_tets,
         )

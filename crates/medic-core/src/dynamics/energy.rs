@@ -49,6 +49,7 @@ impl ElasticEnergy {
     pub fn update_rotations(&self, x: &[Vector3<f64>], rotations: &mut [Matrix3<f64>]) {
         rotations
             .par_iter_mut()
+            .with_min_len(128)
             .enumerate()
             .for_each(|(t, r)| *r = self.shape.rotation(x, t, r));
     }
@@ -120,6 +121,7 @@ impl ElasticEnergy {
     /// max_v |∂E/∂x_v| / F over the vertices `free` (0 when there are none).
     pub fn residual(&self, x: &[Vector3<f64>], rotations: &[Matrix3<f64>], free: &[usize]) -> f64 {
         free.par_iter()
+            .with_min_len(128)
             .map(|&v| self.vertex_gradient(x, rotations, v).norm())
             .reduce(|| 0.0, f64::max)
             / self.characteristic_force

@@ -37,6 +37,17 @@ struct JacobianMemo {
     columns: Vec<f64>,
 }
 
+/// The reusing linear solvers of a [`Simulator`], one per kind of matrix.
+#[derive(Debug, Clone, Default)]
+struct LinearSolvers {
+    /// Newton search directions (projected Hessian, plus any registration terms).
+    newton: ReusingSolver,
+    /// J_d from the exact Hessian.
+    exact_jacobian: ReusingSolver,
+    /// J_d from the projected Hessian (the loop's fall-back).
+    projected_jacobian: ReusingSolver,
+}
+
 /// Quasi-static simulator of one tissue mesh.
 #[derive(Debug, Clone)]
 pub struct Simulator {
@@ -49,7 +60,10 @@ pub struct Simulator {
     colouring: Colouring,
     rotations: Vec<Matrix3<f64>>,
     pattern: HessianPattern,
-    linear: ReusingSolver,
+    /// The factorizations reused across calls, one per kind of matrix: each is a good
+    /// preconditioner for the next matrix of its kind, rarely for the others (a registered
+    /// Newton step's Hessian carries the Chamfer terms, J_d's does not).
+    linear: LinearSolvers,
     last_report: Option<SolveReport>,
     last_jacobian_report: Option<LinearSolveReport>,
     last_jacobian: Option<JacobianMemo>,
@@ -86,7 +100,7 @@ impl Simulator {
             colouring,
             rotations,
             pattern,
-            linear: ReusingSolver::default(),
+            linear: LinearSolvers::default(),
             last_report: None,
             last_jacobian_report: None,
             last_jacobian: None,
@@ -145,7 +159,7 @@ impl Simulator {
         }
         self.stiffness_scale = scale.to_vec();
         self.energy = ElasticEnergy::new(&self.mesh, &self.material, scale);
-        self.linear.invalidate();
+        self.linear = LinearSolvers::default();
         self.last_jacobian = None;
         Ok(())
     }
@@ -317,7 +331,7 @@ impl Simulator {
         newton::solve(
             &problem,
             &self.params,
-            &mut self.linear,
+            &mut self.linear.newton,
             x,
             &mut self.rotations,
         )
@@ -383,7 +397,11 @@ impl Simulator {
             .last_jacobian
             .as_ref()
             .map(|memo| memo.columns.as_slice());
-        let report = self.linear.solve(
+        let solver = match curvature {
+            Curvature::Exact => &mut self.linear.exact_jacobian,
+            Curvature::Projected => &mut self.linear.projected_jacobian,
+        };
+        let report = solver.solve(
             &self.pattern,
             &matrix,
             &mut columns,
@@ -570,7 +588,7 @@ impl Simulator {
 
     fn coupling_changed(&mut self) {
         self.colouring = Colouring::new(&self.mesh, self.energy.adjacency(), self.boundary.free());
-        self.linear.invalidate();
+        self.linear = LinearSolvers::default();
         self.last_jacobian = None;
     }
 

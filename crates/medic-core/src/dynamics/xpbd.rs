@@ -16,6 +16,10 @@ use rayon::prelude::*;
 use super::colouring::Colouring;
 use super::{ElasticEnergy, Method, SolveReport, SolverParams};
 
+/// Vertex steps per rayon task: a colour of fewer vertices runs on one thread (a vertex step
+/// takes about a microsecond, less than handing work to another thread).
+const MIN_VERTICES_PER_TASK: usize = 128;
+
 /// Iterates from `x` (boundary conditions already applied) until the residual over `free` is at
 /// or below the tolerance or the cap is reached. `rotations` are warm starts, updated in place.
 pub(super) fn solve(
@@ -53,6 +57,7 @@ fn sweep(
     for vertices in &colouring.vertices {
         let steps: Vec<Vector3<f64>> = vertices
             .par_iter()
+            .with_min_len(MIN_VERTICES_PER_TASK)
             .map(|&v| energy.vertex_step(x, rotations, v))
             .collect();
         for (&v, step) in vertices.iter().zip(steps) {
