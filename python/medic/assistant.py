@@ -85,6 +85,12 @@ class AssistantParams:
     friction_cone: float | None = 0.5
     """Tangential/normal ratio of the displacement since contact that steps keep within (None:
     no limit, the paper's rigid coupling): a pushed contact slips outside its friction cone."""
+    solve_tolerance: float = 1e-4
+    """Residual tolerance of the model's solves (dimensionless: the largest free-vertex force
+    over the characteristic edge force; the forward model's default is 1e-10). 1e-4 leaves
+    displacements of about 1e-4 cell (0.5 µm), three orders below the 1 mm cloud voxel the
+    registered state is fitted to, and saves 1–2 of a registered solve's 4–5 Newton
+    iterations."""
     registration_weight: float = 1.0
     registration_iterations: int = 1
     """Outer (correspondence) iterations per registered solve; each frame continues from the
@@ -250,7 +256,9 @@ class Assistant:
         else:
             mesh, fixed = model
         material = Material(p.distance_modulus, p.shape_modulus)
-        self.simulator = Simulator(mesh, fixed, material=material, params=SolverParams())
+        self.simulator = Simulator(
+            mesh, fixed, material=material, params=SolverParams(tolerance=p.solve_tolerance)
+        )
         self.x0 = mesh.vertices
         self.dissection = Dissection(mesh, self.x0, q1, q2)
         self.objective = ExposureObjective(

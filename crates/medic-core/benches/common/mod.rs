@@ -39,7 +39,10 @@ impl Scenario {
         let mesh = Arc::new(phantom.mesh);
         let mut simulator = simulator(&mesh, &phantom.fixed, Method::Newton);
         let half_width = DEPTH * 22.5f64.to_radians().tan();
-        let face = nearest_face(&mesh, Vector3::new(0.04 - half_width - 0.003, 0.025, SIZE[2]));
+        let face = nearest_face(
+            &mesh,
+            Vector3::new(0.04 - half_width - 0.003, 0.025, SIZE[2]),
+        );
         let rest = mesh.vertices().to_vec();
         simulator.couple(&rest, face, None).unwrap();
         let p = simulator.boundary().contact_origin().unwrap() + Vector3::from(PUSH);

@@ -40,11 +40,13 @@ struct JacobianMemo {
 /// The reusing linear solvers of a [`Simulator`], one per kind of matrix.
 #[derive(Debug, Clone, Default)]
 struct LinearSolvers {
-    /// Newton search directions (projected Hessian, plus any registration terms).
-    newton: ReusingSolver,
-    /// J_d from the exact Hessian.
-    exact_jacobian: ReusingSolver,
-    /// J_d from the projected Hessian (the loop's fall-back).
+    /// Forward Newton steps and J_d from the exact Hessian: at a forward equilibrium the last
+    /// Newton step's (projected) Hessian is close to the exact one and freshest.
+    forward: ReusingSolver,
+    /// Registered Newton steps (the Chamfer terms added): in the loop (Algorithm 1 line 11)
+    /// J_d's matrix lacks those terms, so sharing one factor made J_d's CG fail every step.
+    registered: ReusingSolver,
+    /// J_d from the projected Hessian (the loop's fall-back, DESIGN.md §3).
     projected_jacobian: ReusingSolver,
 }
 
@@ -331,7 +333,11 @@ impl Simulator {
         newton::solve(
             &problem,
             &self.params,
-            &mut self.linear.newton,
+            if attachments.is_some() {
+                &mut self.linear.registered
+            } else {
+                &mut self.linear.forward
+            },
             x,
             &mut self.rotations,
         )
@@ -398,7 +404,7 @@ impl Simulator {
             .as_ref()
             .map(|memo| memo.columns.as_slice());
         let solver = match curvature {
-            Curvature::Exact => &mut self.linear.exact_jacobian,
+            Curvature::Exact => &mut self.linear.forward,
             Curvature::Projected => &mut self.linear.projected_jacobian,
         };
         let report = solver.solve(
