@@ -34,6 +34,7 @@ lint: develop
 # scikit-sparse) builds against Debian's libsuitesparse-dev and libopenblas-dev.
 bench: $(BIN)/maturin
 	VIRTUAL_ENV=$(abspath $(VENV)) $(BIN)/maturin develop --release --extras test,dev,bench
+	mkdir -p out && $(BIN)/medic bench --json out/bench.json
 	$(BIN)/python benchmarks/solver_convergence.py
 	$(BIN)/python benchmarks/jacobian.py
 	$(BIN)/python benchmarks/raycast.py

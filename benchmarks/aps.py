@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 import medic
+from medic.bench.peers import naive_candidate_jacobian
 from medic.mesh import groove_phantom
 
 
@@ -28,15 +29,6 @@ def request(cell: float):
     dissection = medic.Dissection(mesh, x, [0.04, 0.01, 0.015], [0.04, 0.04, 0.015])
     objective = medic.ExposureObjective(dissection, x)
     return phantom, sim, x, objective
-
-
-def naive(sim: medic.Simulator, x: np.ndarray, rows: np.ndarray, face: int) -> np.ndarray:
-    """J_avg of one candidate with a fresh factorization: couple the face (which drops the
-    stored factorization; the symbolic analysis is kept), J_d, compose with the rows."""
-    sim.couple(face, x=x)
-    jd = sim.jacobian(x, sim.p0)
-    assert sim.last_jacobian_report.factorized
-    return rows @ jd.reshape(-1, 3)
 
 
 def measure(cell: float, repeats: int, sample: int) -> dict:
@@ -56,7 +48,7 @@ def measure(cell: float, repeats: int, sample: int) -> dict:
     naive_seconds, errors = [], []
     for face in picked:
         start = time.perf_counter()
-        j = naive(reference, x, rows, int(face))
+        j = naive_candidate_jacobian(reference, x, rows, int(face))
         naive_seconds.append(time.perf_counter() - start)
         shared = best.jacobians[face]
         errors.append(float(np.linalg.norm(shared - j) / np.linalg.norm(j)))

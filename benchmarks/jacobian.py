@@ -16,10 +16,9 @@ import json
 import time
 
 import numpy as np
-import scipy.sparse as sp
-from sksparse.cholmod import analyze
 
 import medic
+from medic.bench.peers import cholmod_factorization, finite_difference_jacobian
 from medic.mesh import groove_phantom, nearest_surface_face
 
 STEPS = 40
@@ -44,11 +43,6 @@ def path(p0: np.ndarray) -> list[np.ndarray]:
         p0 + RADIUS * np.array([np.cos(k * delta) - 1, np.sin(k * delta), 0.0])
         for k in range(STEPS + 1)
     ]
-
-
-def full_symmetric(data, indices, indptr, n) -> sp.csc_matrix:
-    lower = sp.csc_matrix((data, indices, indptr), shape=(n, n))
-    return (lower + lower.T - sp.diags(lower.diagonal())).tocsc()
 
 
 def median_seconds(run, repeats: int = 5) -> float:
@@ -85,22 +79,9 @@ def measure(cell: float) -> dict:
         fresh.couple(face)
         fresh.jacobian(x, p)
         ours.append(fresh.last_jacobian_report.factorization_seconds)
-    data, indices, indptr, n = sim.hessian(x, p)
-    matrix = full_symmetric(data, indices, indptr, n)
-    factor = analyze(matrix)
-    cholmod = median_seconds(lambda: factor.cholesky_inplace(matrix))
-
-    # Finite-difference J_d: 6 Newton solves from x at p ± h e_k, each with a fresh factorization
-    # (re-coupling the same face drops the stored one).
-    h = 1e-6
-
-    def finite_differences():
-        for axis in range(3):
-            for sign in (1.0, -1.0):
-                sim.couple(face)
-                sim.solve(x, p + sign * h * np.eye(3)[axis])
-
-    fd = median_seconds(finite_differences, repeats=3)
+    n = 3 * (mesh.n_vertices - len(fixed_of(sim, mesh)))
+    cholmod = median_seconds(cholmod_factorization(sim, x, p))
+    fd = median_seconds(lambda: finite_difference_jacobian(sim, face, x, p), repeats=3)
     sim.couple(face)
     sim.jacobian(x, p)  # factors: the direct J_d the FD Jacobian is compared with
     direct = sim.last_jacobian_report.seconds

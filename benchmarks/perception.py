@@ -23,25 +23,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
-from collections.abc import Callable
 
 import cv2
 import numpy as np
 
 import medic
+from medic.bench.table import median_ms
 from medic.perception import StereoCamera, segment_marker, segment_tissue
 from medic.world import endoscope
-
-
-def median_ms(f: Callable[[], object], repeats: int) -> float:
-    f()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times) * 1e3)
 
 
 def default_scene() -> tuple[medic.mesh.GroovePhantom, np.ndarray, np.ndarray, np.ndarray]:

@@ -25,28 +25,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
-from collections.abc import Callable
 
 import numpy as np
 import trimesh
 from trimesh.ray.ray_pyembree import RayMeshIntersector
 
 import medic
+from medic.bench.table import median_ms
 from medic.mesh import groove_phantom, nearest_surface_face
 from medic.world import endoscope
 
 WIDTH, HEIGHT = 640, 480
-
-
-def median_ms(f: Callable[[], object], repeats: int) -> float:
-    f()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times) * 1e3)
 
 
 def pushed_states(mesh: medic.TetMesh, fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

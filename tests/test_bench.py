@@ -11,6 +11,7 @@ from medic.bench import Row, format_scaling, growth_exponent
 from medic.bench.case import default_model
 from medic.bench.peers import Embree, camera_rays, naive_candidate_jacobian
 from medic.bench.stages import VISIBILITY_STRIDE
+from medic.bench.table import STAGES
 from medic.cli import main
 
 
@@ -42,15 +43,7 @@ def test_quick_bench_writes_every_stage_with_its_peer(tmp_path):
     assert main(["bench", "--quick", "--repeats", "1", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())
     stages = {r["stage"] for r in rows}
-    assert stages == {
-        "solve",
-        "jacobian",
-        "exposure",
-        "raycast",
-        "visibility",
-        "aps",
-        "registration",
-    }
+    assert stages == set(STAGES) - {"control_iteration"}  # that one needs the full run
     for r in rows:
         assert np.isfinite(r["ours_ms"]) and r["ours_ms"] > 0
         if r["peer"] is not None:
@@ -94,3 +87,15 @@ def test_embree_visibility_peer_sees_the_same_faces(case):
     theirs = embree.visible(origins, directions, len(case.mesh.surface_faces))
     assert ours.sum() > 100
     assert np.count_nonzero(ours != theirs) <= 0.01 * ours.sum()
+
+
+def test_table_prints_each_note_as_a_footnote():
+    from medic.bench import format_table
+
+    rows = [
+        Row("raycast", "m", "frame", 2.0, "Embree", 4.0, "same rays"),
+        Row("aps", "m", "a", 1.0),
+    ]
+    table = format_table(rows)
+    assert "| raycast | m | frame | 2.0 | Embree | 4.0 | 2.00 | — | [1] |" in table
+    assert table.endswith("[1] same rays")

@@ -342,3 +342,17 @@ def test_chain_rule_with_the_simulator_predicts_the_change_of_o():
     relative = np.linalg.norm(predicted - numeric) / np.linalg.norm(numeric)
     print(f"J_O J_d vs differences of the solve: {relative:.2e}")
     assert relative <= 1e-4
+
+
+def test_overflowing_state_masks_every_pair_and_its_jacobian_rows(deformed_scene):
+    """A state far outside the tissue's scale (every coordinate ×1e160: the feature vectors'
+    products overflow) is not an error but unobservable: every pair masked as degenerate, and
+    J_O has no entries for them (the rows agree with the mask, no NaN)."""
+    _, objective, x = deformed_scene
+    huge = x * 1e160
+    obs = objective.observe(huge)
+    assert not obs.valid.any()
+    assert all("degenerate geometry" in reason for reason in obs.reasons)
+    assert np.all(objective.error(huge) == 0.0)
+    jacobian = objective.jacobian(huge)
+    assert np.all(jacobian == 0.0)

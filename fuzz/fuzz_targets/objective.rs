@@ -1,6 +1,7 @@
 //! The exposure objective's builders on a small groove phantom: an arbitrary target (q1, q2),
 //! ring radii, segment fractions, targets and a perturbed state give an objective or an
-//! `ExposureError`, and an objective's observation is finite where valid, never a panic.
+//! `ExposureError`, and an objective's observation is finite where valid, with J_O rows only
+//! for valid values, never a panic.
 #![no_main]
 use std::sync::Arc;
 
@@ -51,6 +52,13 @@ fuzz_target!(|input: Input| {
     if let Ok(observation) = objective.observe(&x) {
         for (value, valid) in observation.values.iter().zip(&observation.valid) {
             assert!(value.is_finite(), "a value is not finite (valid: {valid})");
+        }
+        // J_O agrees with the mask: no row for an invalid value, finite entries.
+        let jacobian = objective.jacobian(&x).expect("the state observe() took");
+        for (i, valid) in observation.valid.iter().enumerate() {
+            let (columns, values) = jacobian.row(i);
+            assert!(*valid || columns.is_empty(), "row {i} of J_O for an invalid value");
+            assert!(values.iter().all(|v| v.is_finite()), "row {i} of J_O is not finite");
         }
     }
 });

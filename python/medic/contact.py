@@ -35,11 +35,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from medic._core import ParameterError, Simulator, TetMesh
+from medic._core import ParameterError, Simulator, SolverError, TetMesh
 
 __all__ = ["ContactModel", "SurfaceIndex", "point_in_mesh", "pressed_face"]
 
 _EPS = 1e-14
+ACCEPTED_RESIDUAL = 1e-4
+"""The largest truth-solve residual accepted (dimensionless: 1e-4 of the characteristic edge
+force leaves displacements of about 1e-4 cell, well under a pixel of the endoscope)."""
 
 
 class SurfaceIndex:
@@ -204,7 +207,7 @@ class ContactModel:
         """One frame: solves the truth state for ``tip`` (3,) m warm-started from the current
         one, then applies release and slip; returns (and keeps) the new state (N, 3) m."""
         tip = np.asarray(tip, dtype=np.float64)
-        x = self.sim.solve(self.x, self.target(tip))
+        x = self._solve(self.x, self.target(tip))
         if self.face is None:
             self._loads(x, tip)
             self.update(x)
@@ -222,7 +225,7 @@ class ContactModel:
             self.update(x)
             new_face = self._recouple(tip, n)
             if new_face is not None:
-                x = self.sim.solve(x, self.target(tip))
+                x = self._solve(x, self.target(tip))
                 self._loads(x, tip)
             self._event(
                 "slip",
@@ -239,6 +242,19 @@ class ContactModel:
 
     # -- internals ---------------------------------------------------------------------------
 
+    def _solve(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The truth state for end-effector position ``p`` from ``x``: the simulator's solve,
+        accepted short of its tolerance down to ACCEPTED_RESIDUAL (Newton can stall near
+        1e-5 at a hard press, e.g. P1 no-aps seed 7); beyond that a SolverError."""
+        x = self.sim.solve(x, p)
+        report = self.sim.last_report
+        if not report.converged and report.residual > ACCEPTED_RESIDUAL:
+            raise SolverError(
+                f"the truth solve did not converge: residual {report.residual:.3e} > "
+                f"{ACCEPTED_RESIDUAL:.0e} after {report.iterations} iterations"
+            )
+        return x
+
     def _couple(self, face: int, point: np.ndarray) -> None:
         self.sim.couple(int(face), x=self.x)
         self.face = int(face)
@@ -248,7 +264,7 @@ class ContactModel:
         self.sim.uncouple()
         self.face = None
         self.point = None
-        x = self.sim.solve(x, tip)
+        x = self._solve(x, tip)
         self._loads(x, tip)
         return x
 

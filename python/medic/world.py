@@ -155,7 +155,7 @@ class PhantomWorld:
             self.truth_mesh,
             self.fixed,
             material=self.material,
-            params=SolverParams(max_iterations=200, strict=True),
+            params=SolverParams(max_iterations=200),  # the contact model checks the residual
             stiffness_scale=self.stiffness_scale,
         )
         """The truth tissue's simulator (evaluation only)."""
@@ -261,7 +261,7 @@ class PhantomWorld:
         renders it with the tool.
 
         Raises:
-            SolverError: the truth solve did not converge (200 Newton iterations).
+            SolverError: the truth solve stopped above residual 1e-4 (200 Newton iterations).
         """
         k = self.frame_index
         now = math.floor(self.clock.now() / self.frame_period + 1e-9)

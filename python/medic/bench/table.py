@@ -72,17 +72,25 @@ def growth_exponent(sizes: Sequence[float], times: Sequence[float]) -> float:
 
 
 def format_table(rows: Sequence[Row]) -> str:
-    """The rows as a Markdown table (times in ms)."""
+    """The rows as a Markdown table (times in ms), each row's note as a numbered footnote
+    below it (what was equalised with the peer, or what the figure includes)."""
     lines = [
-        "| stage | mesh | what | ours ms | peer | peer ms | ratio | budget ms |",
-        "|---|---|---|---:|---|---:|---:|---:|",
+        "| stage | mesh | what | ours ms | peer | peer ms | ratio | budget ms | note |",
+        "|---|---|---|---:|---|---:|---:|---:|---|",
     ]
+    notes: list[str] = []
     for r in rows:
+        mark = ""
+        if r.note:
+            notes.append(r.note)
+            mark = f"[{len(notes)}]"
         lines.append(
             f"| {r.stage} | {r.mesh} | {r.what} | {_ms(r.ours_ms)} | {r.peer or '—'} | "
             f"{_ms(r.peer_ms)} | {'—' if r.ratio is None else f'{r.ratio:.2f}'} | "
-            f"{_ms(r.budget_ms)} |"
+            f"{_ms(r.budget_ms)} | {mark} |"
         )
+    lines.append("")
+    lines += [f"[{k}] {note}" for k, note in enumerate(notes, start=1)]
     return "\n".join(lines)
 
 

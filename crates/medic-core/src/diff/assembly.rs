@@ -1,6 +1,8 @@
 //! Numeric assembly of the Hessian into the fixed pattern, with the coupled vertices' rows and
 //! columns replaced by identity (their DOFs are prescribed) and the removed coupling columns
 //! kept as the right-hand side of the Jacobian system.
+use std::cell::RefCell;
+
 use faer::sparse::SparseColMatRef;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
@@ -8,6 +10,13 @@ use rayon::prelude::*;
 use super::pattern::{HessianPattern, EDGE_ENTRIES, TET_ENTRIES};
 use crate::dynamics::constraints::Attachments;
 use crate::dynamics::ElasticEnergy;
+
+thread_local! {
+    /// The element blocks of the last assembly on this thread (n_tets · TET_ENTRIES +
+    /// n_edges · EDGE_ENTRIES values, megabytes), kept: every entry is overwritten, so a fresh
+    /// zeroed buffer per assembly only cost its memset.
+    static ELEMENT_BLOCKS: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
+}
 
 /// Which Hessian to assemble.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -55,8 +64,48 @@ impl HessianMatrix {
     ) -> Self {
         let projected = curvature == Curvature::Projected;
         let n_tets = energy.shape.tets.len();
-        let mut buffer =
-            vec![0.0; n_tets * TET_ENTRIES + energy.distance.edges.len() * EDGE_ENTRIES];
+        let len = n_tets * TET_ENTRIES + energy.distance.edges.len() * EDGE_ENTRIES;
+        let element_values = |buffer: &mut [f64]| {
+            Self::element_values(pattern, energy, x, rotations, projected, buffer)
+        };
+        let mut values = ELEMENT_BLOCKS.with(|cell| match cell.try_borrow_mut() {
+            Ok(mut buffer) => {
+                buffer.resize(len, 0.0);
+                element_values(&mut buffer[..len])
+            }
+            // Re-entered by a task rayon ran on this thread while it waited inside an
+            // assembly: a buffer of its own.
+            Err(_) => element_values(&mut vec![0.0; len]),
+        });
+        for (vertices, weights) in attachments
+            .map(Attachments::hessian_weights)
+            .unwrap_or_default()
+        {
+            for (i, &a) in vertices.iter().enumerate() {
+                for (j, &b) in vertices.iter().enumerate() {
+                    pattern.add_block(&mut values, a, b, &(Matrix3::identity() * weights[i][j]));
+                }
+            }
+        }
+        let mut matrix = Self {
+            values,
+            coupling_rhs: vec![[0.0; 3]; pattern.n_dofs()],
+        };
+        matrix.prescribe(pattern, is_coupled);
+        matrix
+    }
+
+    /// The elastic Hessian's values in the pattern's order: every element's blocks written into
+    /// `buffer` (all of it is overwritten), then gathered per pattern entry.
+    fn element_values(
+        pattern: &HessianPattern,
+        energy: &ElasticEnergy,
+        x: &[Vector3<f64>],
+        rotations: &[Matrix3<f64>],
+        projected: bool,
+        buffer: &mut [f64],
+    ) -> Vec<f64> {
+        let n_tets = energy.shape.tets.len();
         let (tet_part, edge_part) = buffer.split_at_mut(n_tets * TET_ENTRIES);
         tet_part
             .par_chunks_mut(TET_ENTRIES)
@@ -75,7 +124,8 @@ impl HessianMatrix {
                 write_block(&mut out[..9], &block, 1.0);
                 write_block(&mut out[9..], &block, -1.0);
             });
-        let values: Vec<f64> = (0..pattern.n_entries())
+        let buffer = &*buffer;
+        (0..pattern.n_entries())
             .into_par_iter()
             .map(|slot| {
                 pattern.gather_src[pattern.gather_ptr[slot]..pattern.gather_ptr[slot + 1]]
@@ -83,24 +133,7 @@ impl HessianMatrix {
                     .map(|&source| buffer[source as usize])
                     .sum()
             })
-            .collect();
-        let mut values = values;
-        for (vertices, weights) in attachments
-            .map(Attachments::hessian_weights)
-            .unwrap_or_default()
-        {
-            for (i, &a) in vertices.iter().enumerate() {
-                for (j, &b) in vertices.iter().enumerate() {
-                    pattern.add_block(&mut values, a, b, &(Matrix3::identity() * weights[i][j]));
-                }
-            }
-        }
-        let mut matrix = Self {
-            values,
-            coupling_rhs: vec![[0.0; 3]; pattern.n_dofs()],
-        };
-        matrix.prescribe(pattern, is_coupled);
-        matrix
+            .collect()
     }
 
     /// The matrix as a faer view.

@@ -262,6 +262,7 @@ impl ExposureObjective {
                 features,
                 geometry,
                 shear_masked,
+                ..
             } = self.pair_state(i, x)
             else {
                 continue;

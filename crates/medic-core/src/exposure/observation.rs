@@ -59,12 +59,25 @@ pub(super) enum PairState<'a> {
         geometry: PairGeometry,
         reason: String,
     },
-    /// Valid; `shear_masked` carries the reason when the shear row is masked.
+    /// Valid, with finite values; `shear_masked` carries the reason when the shear row is
+    /// masked (and `values.shear` is None).
     Valid {
         features: &'a PairFeatures,
         geometry: PairGeometry,
+        values: PairValues,
         shear_masked: Option<String>,
     },
+}
+
+/// The observed values of one valid pair (paper Eq. 4–9).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct PairValues {
+    /// Θᵉ = cos∠(v⃗, w⃗).
+    pub cosine: f64,
+    /// Λᵛ, Λʷ = |v⃗|/|v⃗₀|, |w⃗|/|w⃗₀|.
+    pub stretch: [f64; 2],
+    /// Θˢ = cos∠(v⃗ × w⃗, d), None where masked.
+    pub shear: Option<f64>,
 }
 
 impl ExposureObjective {
@@ -93,40 +106,21 @@ impl ExposureObjective {
                     obs.reasons[i] = Some(reason);
                 }
                 PairState::Valid {
-                    features,
                     geometry: g,
+                    values,
                     shear_masked,
+                    ..
                 } => {
                     obs.v[i] = g.v;
                     obs.w[i] = g.w;
-                    let (la, lb) = (g.a.norm(), g.b.norm());
-                    let cosine = (g.a.dot(&g.b) / (la * lb)).clamp(-1.0, 1.0);
-                    let stretch = [
-                        la / features.initial_lengths[0],
-                        lb / features.initial_lengths[1],
-                    ];
-                    let shear = shear_masked.is_none().then(|| {
-                        let u = g.a.cross(&g.b);
-                        let d = g.e / g.e.norm();
-                        (u.dot(&d) / u.norm()).clamp(-1.0, 1.0)
-                    });
-                    let finite = [cosine, stretch[0], stretch[1], shear.unwrap_or(0.0)]
-                        .iter()
-                        .all(|v| v.is_finite());
-                    if !finite {
-                        // Over- or underflowing feature vectors (a state far outside the
-                        // tissue's scale): the pair cannot be observed.
-                        obs.reasons[i] = Some(DEGENERATE.into());
-                        continue;
-                    }
-                    obs.values[i] = cosine;
-                    obs.wedge_angle[i] = cosine.acos();
-                    obs.values[2 * n + i] = stretch[0];
-                    obs.values[3 * n + i] = stretch[1];
+                    obs.values[i] = values.cosine;
+                    obs.wedge_angle[i] = values.cosine.acos();
+                    obs.values[2 * n + i] = values.stretch[0];
+                    obs.values[3 * n + i] = values.stretch[1];
                     for group in [0, 2, 3] {
                         obs.valid[group * n + i] = true;
                     }
-                    if let Some(value) = shear {
+                    if let Some(value) = values.shear {
                         obs.values[n + i] = value;
                         obs.valid[n + i] = true;
                     } else {
@@ -208,9 +202,35 @@ impl ExposureObjective {
                 SHEAR_MIN_SINE.asin().to_degrees()
             )
         });
+        let (la, lb) = (geometry.a.norm(), geometry.b.norm());
+        let values = PairValues {
+            cosine: (geometry.a.dot(&geometry.b) / (la * lb)).clamp(-1.0, 1.0),
+            stretch: [
+                la / features.initial_lengths[0],
+                lb / features.initial_lengths[1],
+            ],
+            shear: shear_masked.is_none().then(|| {
+                let u = geometry.a.cross(&geometry.b);
+                let d = geometry.e / geometry.e.norm();
+                (u.dot(&d) / u.norm()).clamp(-1.0, 1.0)
+            }),
+        };
+        let [cosine, stretch_v, stretch_w] = [values.cosine, values.stretch[0], values.stretch[1]];
+        if ![cosine, stretch_v, stretch_w, values.shear.unwrap_or(0.0)]
+            .iter()
+            .all(|v| v.is_finite())
+        {
+            // Over- or underflowing feature vectors (a state far outside the tissue's scale):
+            // the pair cannot be observed, and J_O has no rows for it.
+            return PairState::Collapsed {
+                geometry,
+                reason: DEGENERATE.into(),
+            };
+        }
         PairState::Valid {
             features,
             geometry,
+            values,
             shear_masked,
         }
     }
