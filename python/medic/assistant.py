@@ -81,7 +81,7 @@ class AssistantParams:
     slip_ratio: float = 2.0
     """A registered state whose tangential load on the tool exceeds this multiple of its normal
     load (or that pulls on the tool) cannot hold a pushed contact: the tool slipped or released
-    (the loop re-checks the contact). Normal servoing on P1–P3 stays below 1.2."""
+    (the loop re-checks the contact). Normal servoing peaked at 1.34 (P1–P3, seeds 0–2)."""
     friction_cone: float | None = 0.5
     """Tangential/normal ratio of the displacement since contact that steps keep within (None:
     no limit, the paper's rigid coupling): a pushed contact slips outside its friction cone."""

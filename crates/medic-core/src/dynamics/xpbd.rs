@@ -18,7 +18,7 @@ use super::{ElasticEnergy, Method, SolveReport, SolverParams};
 
 /// Vertex steps per rayon task: a colour of fewer vertices runs on one thread (a vertex step
 /// takes about a microsecond, less than handing work to another thread).
-const MIN_VERTICES_PER_TASK: usize = 128;
+const MIN_VERTICES_PER_TASK: usize = 16;
 
 /// Iterates from `x` (boundary conditions already applied) until the residual over `free` is at
 /// or below the tolerance or the cap is reached. `rotations` are warm starts, updated in place.
