@@ -16,8 +16,8 @@ use rayon::prelude::*;
 use super::colouring::Colouring;
 use super::{ElasticEnergy, Method, SolveReport, SolverParams};
 
-/// Vertex steps per rayon task: a colour of fewer vertices runs on one thread (a vertex step
-/// takes about a microsecond, less than handing work to another thread).
+/// The fewest vertex steps per rayon task (a step takes about a microsecond: smaller tasks
+/// cost more to hand to another thread than they save).
 const MIN_VERTICES_PER_TASK: usize = 16;
 
 /// Iterates from `x` (boundary conditions already applied) until the residual over `free` is at
