@@ -10,6 +10,10 @@
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use thiserror::Error;
 
+/// The smallest `max_step` accepted (m): a nanometre, far below any arm's resolution; below it
+/// (denormal steps) rounding can carry the clamped step past the limit.
+pub const MIN_MAX_STEP: f64 = 1e-9;
+
 /// Errors of the control law.
 #[derive(Debug, Error)]
 pub enum ControlError {
@@ -32,7 +36,7 @@ pub struct ControlParams {
     pub weights: [f64; 3],
     /// λ² / λ_max(JᵀWJ) of the damped least squares (dimensionless, ≥ 0).
     pub damping: f64,
-    /// Largest step ‖Δp‖ (m), > 0 (paper §V-C: 0.8 mm).
+    /// Largest step ‖Δp‖ (m), at least [`MIN_MAX_STEP`] (paper §V-C: 0.8 mm).
     pub max_step: f64,
     /// Converged when the RMS weighted error √(Σ w 𝓔² / Σ w) is at most this (dimensionless).
     pub tolerance: f64,
@@ -88,8 +92,8 @@ impl ControlParams {
         if !(finite(self.damping) && self.damping >= 0.0) {
             return bad("damping", self.damping, "finite and >= 0");
         }
-        if !(finite(self.max_step) && self.max_step > 0.0) {
-            return bad("max_step", self.max_step, "finite and > 0 m");
+        if !(finite(self.max_step) && self.max_step >= MIN_MAX_STEP) {
+            return bad("max_step", self.max_step, "finite and >= 1e-9 m");
         }
         if !(finite(self.tolerance) && self.tolerance >= 0.0) {
             return bad("tolerance", self.tolerance, "finite and >= 0");
@@ -479,6 +483,10 @@ mod tests {
             },
             ControlParams {
                 max_step: -1.0,
+                ..ControlParams::default()
+            },
+            ControlParams {
+                max_step: 1e-323, // the fuzzer's denormal: its clamped step exceeded it
                 ..ControlParams::default()
             },
             ControlParams {
