@@ -48,7 +48,7 @@ class Case:
     def label(self) -> str:
         return f"{self.name} ({self.mesh.n_tets} tets, {self.dofs} DOFs)"
 
-    def simulator(self, method: str = "newton", **params: float) -> Simulator:
+    def simulator(self, method: str = "newton", **params: float | int) -> Simulator:
         """A fresh simulator coupled at the case's face at rest."""
         sim = Simulator(self.mesh, self.fixed, params=SolverParams(method=method, **params))
         sim.couple(self.face)
