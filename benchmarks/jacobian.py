@@ -19,6 +19,7 @@ import numpy as np
 
 import medic
 from medic.bench.peers import cholmod_factorization, finite_difference_jacobian
+from medic.bench.table import median_ms
 from medic.mesh import groove_phantom, nearest_surface_face
 
 STEPS = 40
@@ -43,15 +44,6 @@ def path(p0: np.ndarray) -> list[np.ndarray]:
         p0 + RADIUS * np.array([np.cos(k * delta) - 1, np.sin(k * delta), 0.0])
         for k in range(STEPS + 1)
     ]
-
-
-def median_seconds(run, repeats: int = 5) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
 
 
 def measure(cell: float) -> dict:
@@ -80,8 +72,8 @@ def measure(cell: float) -> dict:
         fresh.jacobian(x, p)
         ours.append(fresh.last_jacobian_report.factorization_seconds)
     n = 3 * (mesh.n_vertices - len(fixed_of(sim, mesh)))
-    cholmod = median_seconds(cholmod_factorization(sim, x, p))
-    fd = median_seconds(lambda: finite_difference_jacobian(sim, face, x, p), repeats=3)
+    cholmod = median_ms(cholmod_factorization(sim, x, p), 5) / 1e3
+    fd = median_ms(lambda: finite_difference_jacobian(sim, face, x, p), 3) / 1e3
     sim.couple(face)
     sim.jacobian(x, p)  # factors: the direct J_d the FD Jacobian is compared with
     direct = sim.last_jacobian_report.seconds
