@@ -3,7 +3,7 @@
 mod common;
 
 use common::{box_scene, centroid, simulator, top_face_near};
-use medic_core::diff::{Curvature, HessianMatrix, HessianPattern};
+use medic_core::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
 use medic_core::dynamics::{Method, Simulator, SolverError, JACOBIAN_TOLERANCE};
 use nalgebra::{Matrix3, Vector3};
 
@@ -237,4 +237,39 @@ fn indefinite_hessian_raises_instead_of_returning_nan() {
         matches!(result, Err(SolverError::NotPositiveDefinite(_))),
         "{result:?}"
     );
+}
+
+#[test]
+fn non_positive_curvature_in_cg_is_reported_without_a_factorization() {
+    let (mesh, fixed) = box_scene();
+    let mut sim = simulator(&mesh, &fixed, Method::Newton);
+    let face = top_face_near(&mesh, 0.015, 0.015);
+    sim.couple(mesh.vertices(), face, None).unwrap();
+    let p = centroid(&mesh, face);
+    let squashed: Vec<Vector3<f64>> = mesh
+        .vertices()
+        .iter()
+        .map(|v| Vector3::new(v.x, v.y, v.z / 3.0))
+        .collect();
+    let (pattern, at_rest) = sim.hessian(mesh.vertices(), &p, Curvature::Exact).unwrap();
+    let (_, indefinite) = sim.hessian(&squashed, &p, Curvature::Exact).unwrap();
+    let rhs = || vec![1.0; pattern.n_dofs()];
+    // The reference: a fresh Cholesky of the squashed Hessian breaks down.
+    let mut fresh = ReusingSolver::default();
+    let refused = fresh.solve(pattern, &indefinite, &mut rhs(), None, 1e-8);
+    assert!(matches!(refused, Err(SolverError::NotPositiveDefinite(_))));
+    assert_eq!(fresh.factorizations(), 1);
+    // With the rest factor stored, CG finds the non-positive curvature and no factorization
+    // is attempted.
+    let mut reusing = ReusingSolver::default();
+    reusing
+        .solve(pattern, &at_rest, &mut rhs(), None, 1e-8)
+        .unwrap();
+    let result = reusing.solve(pattern, &indefinite, &mut rhs(), None, 1e-8);
+    println!("{result:?}");
+    assert!(
+        matches!(result, Err(SolverError::NotPositiveDefinite(_))),
+        "{result:?}"
+    );
+    assert_eq!(reusing.factorizations(), 1);
 }

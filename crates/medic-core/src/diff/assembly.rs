@@ -7,7 +7,7 @@ use faer::sparse::SparseColMatRef;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
-use super::pattern::{HessianPattern, EDGE_ENTRIES, TET_ENTRIES};
+use super::pattern::{HessianPattern, EDGE_ENTRIES, TET_BLOCKS, TET_ENTRIES};
 use crate::dynamics::constraints::Attachments;
 use crate::dynamics::ElasticEnergy;
 
@@ -17,6 +17,9 @@ thread_local! {
     /// zeroed buffer per assembly only cost its memset.
     static ELEMENT_BLOCKS: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
 }
+
+/// The fewest matrix rows per rayon task of a product (a row is about 40 multiply-adds).
+const ROWS_PER_TASK: usize = 512;
 
 /// Which Hessian to assemble.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -112,8 +115,8 @@ impl HessianMatrix {
             .enumerate()
             .for_each(|(t, out)| {
                 let blocks = energy.shape.hessian(x, t, &rotations[t], projected);
-                for (ij, block) in blocks.iter().flatten().enumerate() {
-                    write_block(&mut out[ij * 9..(ij + 1) * 9], block, 1.0);
+                for (b, &(i, j)) in TET_BLOCKS.iter().enumerate() {
+                    write_block(&mut out[b * 9..(b + 1) * 9], &blocks[i][j], 1.0);
                 }
             });
         edge_part
@@ -141,26 +144,20 @@ impl HessianMatrix {
         SparseColMatRef::new(pattern.symbolic().as_ref(), &self.values)
     }
 
-    /// Y = H̃ X for the k columns of `x` (n × k, column-major), rows in parallel.
+    /// Y = H̃ X for the k columns of `x` (n × k, column-major), one column at a time, rows in
+    /// parallel.
     pub fn multiply(&self, pattern: &HessianPattern, x: &[f64], y: &mut [f64]) {
         let n = pattern.n_dofs();
-        let k = x.len() / n;
-        let row_ptr = &pattern.full_row_ptr;
-        // Row-major products, one chunk of k per row, then transposed into `y`.
-        let mut rows = vec![0.0; n * k];
-        rows.par_chunks_mut(k).enumerate().for_each(|(row, out)| {
-            for e in row_ptr[row]..row_ptr[row + 1] {
-                let value = self.values[pattern.full_slot[e] as usize];
-                let col = pattern.full_col[e] as usize;
-                for (c, o) in out.iter_mut().enumerate() {
-                    *o += value * x[c * n + col];
-                }
-            }
-        });
-        for (row, values) in rows.chunks_exact(k).enumerate() {
-            for (column, value) in values.iter().enumerate() {
-                y[column * n + row] = *value;
-            }
+        let (row_ptr, slot, col) = (&pattern.full_row_ptr, &pattern.full_slot, &pattern.full_col);
+        for (x, y) in x.chunks_exact(n).zip(y.chunks_exact_mut(n)) {
+            y.par_iter_mut()
+                .with_min_len(ROWS_PER_TASK)
+                .enumerate()
+                .for_each(|(row, out)| {
+                    *out = (row_ptr[row]..row_ptr[row + 1])
+                        .map(|e| self.values[slot[e] as usize] * x[col[e] as usize])
+                        .sum();
+                });
         }
     }
 

@@ -10,8 +10,22 @@ use crate::mesh::TetMesh;
 
 /// No value slot (an upper-triangle entry, or a fixed vertex).
 const NO_SLOT: u32 = u32::MAX;
-/// Entries of one tet's 12×12 Hessian in the assembly buffer.
-pub(super) const TET_ENTRIES: usize = 144;
+/// The (i, j), i ≤ j, local vertex pairs of a tet whose 3×3 blocks the assembly buffer holds
+/// (the element Hessian is symmetric: block (j, i) is the transpose of block (i, j)).
+pub(super) const TET_BLOCKS: [(usize, usize); 10] = [
+    (0, 0),
+    (0, 1),
+    (0, 2),
+    (0, 3),
+    (1, 1),
+    (1, 2),
+    (1, 3),
+    (2, 2),
+    (2, 3),
+    (3, 3),
+];
+/// Entries of one tet's upper blocks in the assembly buffer.
+pub(super) const TET_ENTRIES: usize = 9 * TET_BLOCKS.len();
 /// Entries of one edge in the assembly buffer: its block K, then −K.
 pub(super) const EDGE_ENTRIES: usize = 18;
 
@@ -23,8 +37,9 @@ pub struct HessianPattern {
     cholesky: SupernodalSymbolic,
     /// Assembly by gathering, so that it runs in parallel and sums in a fixed order: value
     /// slot s is the sum of the element contributions `gather_src[gather_ptr[s]..gather_ptr[s + 1]]`,
-    /// indices into a flat buffer of [`TET_ENTRIES`] entries per tet (entry (r, c) of block
-    /// (i, j) at (i·4 + j)·9 + r·3 + c) followed by [`EDGE_ENTRIES`] per edge (K, then −K).
+    /// indices into a flat buffer of [`TET_ENTRIES`] entries per tet (entry (r, c) of the
+    /// b-th block of [`TET_BLOCKS`] at b·9 + r·3 + c) followed by [`EDGE_ENTRIES`] per edge
+    /// (K, then −K).
     pub(super) gather_ptr: Vec<usize>,
     pub(super) gather_src: Vec<u32>,
     /// Both triangles by rows, for parallel products: row starts, column of each entry, and
@@ -95,12 +110,19 @@ impl HessianPattern {
         // (slot, buffer index) for every stored contribution, then grouped by slot.
         let mut pairs: Vec<(u32, u32)> = Vec::new();
         for (t, tet) in mesh.tets().iter().enumerate() {
-            for i in 0..4 {
-                for j in 0..4 {
-                    let base = t * TET_ENTRIES + (i * 4 + j) * 9;
-                    for (entry, &slot) in pattern.block_slots(tet[i], tet[j]).iter().enumerate() {
+            for (b, &(i, j)) in TET_BLOCKS.iter().enumerate() {
+                let base = t * TET_ENTRIES + b * 9;
+                for (entry, &slot) in pattern.block_slots(tet[i], tet[j]).iter().enumerate() {
+                    if slot != NO_SLOT {
+                        pairs.push((slot, (base + entry) as u32));
+                    }
+                }
+                if i != j {
+                    // Block (j, i): entry (r, c) is entry (c, r) of block (i, j).
+                    for (entry, &slot) in pattern.block_slots(tet[j], tet[i]).iter().enumerate() {
                         if slot != NO_SLOT {
-                            pairs.push((slot, (base + entry) as u32));
+                            let transposed = (entry % 3) * 3 + entry / 3;
+                            pairs.push((slot, (base + transposed) as u32));
                         }
                     }
                 }

@@ -1,6 +1,8 @@
 //! Solving with an assembled Hessian while reusing the last factorization (DESIGN.md §3
 //! "Cost"): preconditioned CG with the stale factor first, a fresh factorization when CG fails
-//! or, for the next solve, when it needed more than a set number of iterations.
+//! or, for the next solve, when it needed more than a set number of iterations. A direction of
+//! non-positive curvature met by CG proves the matrix is not positive definite: that is
+//! reported at once, without the factorization that would fail.
 use std::time::Instant;
 
 use super::{pcg, Factorization, HessianMatrix, HessianPattern};
@@ -42,11 +44,17 @@ pub struct LinearSolveReport {
 pub struct ReusingSolver {
     factor: Option<Factorization>,
     refactor_next: bool,
+    factorizations: usize,
     /// The policy.
     pub policy: ReusePolicy,
 }
 
 impl ReusingSolver {
+    /// Numeric factorizations attempted so far (failed ones included).
+    pub fn factorizations(&self) -> usize {
+        self.factorizations
+    }
+
     /// Drops the stored factorization (e.g. when the coupling changes).
     pub fn invalidate(&mut self) {
         self.factor = None;
@@ -58,7 +66,8 @@ impl ReusingSolver {
     /// e.g. the previous control step's solution.
     ///
     /// # Errors
-    /// [`SolverError::NotPositiveDefinite`] when the fresh Cholesky fails.
+    /// [`SolverError::NotPositiveDefinite`] when CG meets non-positive curvature or the fresh
+    /// Cholesky fails.
     pub fn solve(
         &mut self,
         pattern: &HessianPattern,
@@ -81,7 +90,13 @@ impl ReusingSolver {
                 self.policy.max_iterations,
             );
             report.cg_iterations = outcome.iterations;
-            if outcome.converged && !outcome.indefinite {
+            if outcome.indefinite {
+                return Err(SolverError::NotPositiveDefinite(format!(
+                    "CG met a direction of non-positive curvature after {} iterations",
+                    outcome.iterations
+                )));
+            }
+            if outcome.converged {
                 rhs.copy_from_slice(&solution);
                 self.refactor_next = outcome.iterations > self.policy.refactor_after;
                 report.seconds = start.elapsed().as_secs_f64();
@@ -89,6 +104,7 @@ impl ReusingSolver {
             }
         }
         let factor_start = Instant::now();
+        self.factorizations += 1;
         let factor = Factorization::new(pattern, matrix)?;
         report.factorization_seconds = factor_start.elapsed().as_secs_f64();
         factor.solve_in_place(rhs);

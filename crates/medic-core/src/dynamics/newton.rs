@@ -79,6 +79,7 @@ pub(super) fn solve(
     let mut energy_now = problem.value(x, rotations);
     report.record(residual, start.elapsed().as_secs_f64());
     let n = pattern.n_dofs();
+    let factorizations_before = linear.factorizations();
     while residual > params.tolerance && report.iterations < params.max_iterations {
         let mut descent = vec![0.0; n];
         for &v in free {
@@ -104,16 +105,13 @@ pub(super) fn solve(
             match linear.solve(pattern, &hessian, &mut step, None, FORCING) {
                 Ok(linear_report) => {
                     report.linear_iterations += linear_report.cg_iterations;
-                    report.factorizations += usize::from(linear_report.factorized);
                     let slope: f64 = step.iter().zip(&descent).map(|(s, d)| -s * d).sum();
                     if slope < 0.0 {
                         direction = Some(step);
                         break;
                     }
                 }
-                Err(SolverError::NotPositiveDefinite(_)) if curvature == Curvature::Exact => {
-                    report.factorizations += 1;
-                }
+                Err(SolverError::NotPositiveDefinite(_)) if curvature == Curvature::Exact => {}
                 Err(error) => return Err(error),
             }
         }
@@ -126,6 +124,7 @@ pub(super) fn solve(
         gradient = problem.gradient(x, rotations);
         residual = problem.residual(&gradient);
         report.iterations += 1;
+        report.factorizations = linear.factorizations() - factorizations_before;
         report.record(residual, start.elapsed().as_secs_f64());
     }
     report.converged = residual <= params.tolerance;

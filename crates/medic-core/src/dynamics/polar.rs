@@ -6,6 +6,9 @@ use nalgebra::{Matrix3, Vector3};
 const NEAR_SINGULAR: f64 = 1e-10;
 const MAX_MANIFOLD_STEPS: usize = 8;
 const MAX_HIGHAM_STEPS: usize = 40;
+/// A manifold Newton step (rad, on A / ‖A‖_F) this small ends the iteration: the quadratic
+/// rate leaves an error of its square, below double-precision rounding.
+const FINAL_STEP: f64 = 1e-8;
 
 /// The rotation closest to `a` in the Frobenius norm (the polar factor when det A > 0).
 ///
@@ -13,7 +16,7 @@ const MAX_HIGHAM_STEPS: usize = 40;
 /// From it, Newton's method on SO(3) solves the optimality condition "Rᵀ A symmetric":
 /// with M = Rᵀ A, S = sym(M), G = tr(S) I − S, the step ω = G⁻¹ axial(M − Mᵀ) is applied as
 /// R ← R · cay(ω) (the derivative formula of DESIGN.md §3 in reverse), converging quadratically
-/// in one or two steps from a warm start. A guess too far off (G not positive definite) falls
+/// in one or two steps from a warm start (the last one shorter than [`FINAL_STEP`]). A guess too far off (G not positive definite) falls
 /// back to Higham's iteration X ← ½(X + X⁻ᵀ) on A, and inverted or nearly singular A to the SVD
 /// with the sign of the smallest singular direction flipped.
 pub fn polar_rotation(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
@@ -39,16 +42,24 @@ fn manifold_newton(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Option<Matrix3<f64
             m[(1, 0)] - m[(0, 1)],
         );
         if u.norm() <= 1e-15 {
-            // Undo the slow drift from orthogonality that products of rotations accumulate.
-            let inverse = r.try_inverse()?;
-            return Some((r + inverse.transpose()) * 0.5);
+            return Some(reorthogonalised(&r));
         }
         let s = (m + m.transpose()) * 0.5;
         let g = Matrix3::identity() * s.trace() - s;
         let omega = g.cholesky()?.solve(&u);
         r *= cayley(&omega);
+        if omega.norm() <= FINAL_STEP {
+            // Quadratic convergence: what is left after this step is O(|ω|²), below rounding.
+            return Some(reorthogonalised(&r));
+        }
     }
     None
+}
+
+/// One Newton–Schulz step R (3I − RᵀR) / 2: undoes the slow drift from orthogonality that
+/// products of rotations (warm starts over many solves) accumulate.
+fn reorthogonalised(r: &Matrix3<f64>) -> Matrix3<f64> {
+    r * (Matrix3::identity() * 3.0 - r.transpose() * r) * 0.5
 }
 
 /// The Cayley map (I − [ω/2]×)⁻¹ (I + [ω/2]×): a rotation equal to exp([ω]×) to second order.
