@@ -21,7 +21,7 @@ from medic.bench.peers import (
 )
 from medic.bench.table import Row, median_ms
 
-XPBD_ITERATIONS = 20
+XPBD_ITERATIONS = 50
 PUSH_STEPS = 40
 """Steps of the push over which J_d and the control iteration are amortized (DESIGN.md §4)."""
 DRAG_RADIUS = 2.5e-3

@@ -16,6 +16,9 @@ pub struct ElasticEnergy {
     /// Per-tet shape-matching terms.
     pub shape: ShapeMatchingConstraints,
     adjacency: Adjacency,
+    /// Per vertex, Σ over its tets of the shape-matching block's factor ¾ k_t (N/m): the
+    /// Gauss–Seidel block's constant part ([`ShapeMatchingConstraints::vertex_block`]).
+    shape_block: Vec<f64>,
     characteristic_force: f64,
 }
 
@@ -24,10 +27,22 @@ impl ElasticEnergy {
     /// (dimensionless, one per tet: a spatial stiffness field), both validated by the caller.
     pub fn new(mesh: &TetMesh, material: &Material, scale: &[f64]) -> Self {
         let edge = mesh.mean_edge_length();
+        let shape = ShapeMatchingConstraints::new(mesh, material.shape_modulus, scale);
+        let adjacency = Adjacency::new(mesh);
+        let shape_block = (0..mesh.n_vertices())
+            .map(|v| {
+                adjacency
+                    .tets(v)
+                    .iter()
+                    .map(|&(t, _)| shape.vertex_block(t)[(0, 0)])
+                    .sum()
+            })
+            .collect();
         Self {
             distance: DistanceConstraints::new(mesh, material.distance_modulus, scale),
-            shape: ShapeMatchingConstraints::new(mesh, material.shape_modulus, scale),
-            adjacency: Adjacency::new(mesh),
+            shape,
+            adjacency,
+            shape_block,
             characteristic_force: (material.distance_modulus + material.shape_modulus)
                 * edge
                 * edge,
@@ -54,6 +69,17 @@ impl ElasticEnergy {
             .for_each(|(t, r)| *r = self.shape.rotation(x, t, r));
     }
 
+    /// Moves each of `rotations` one polar-iteration step towards polar(A_t(x))
+    /// ([`super::polar_rotation_step`]): cheaper than [`ElasticEnergy::update_rotations`] and as
+    /// good where A_t changes little between calls.
+    pub fn step_rotations(&self, x: &[Vector3<f64>], rotations: &mut [Matrix3<f64>]) {
+        rotations
+            .par_iter_mut()
+            .with_min_len(128)
+            .enumerate()
+            .for_each(|(t, r)| *r = self.shape.rotation_step(x, t, r));
+    }
+
     /// E(x) (J), with `rotations` = polar(A_t(x)).
     pub fn value(&self, x: &[Vector3<f64>], rotations: &[Matrix3<f64>]) -> f64 {
         // Per-term values in parallel, summed in a fixed order: the same for any thread count.
@@ -75,14 +101,25 @@ impl ElasticEnergy {
         rotations: &[Matrix3<f64>],
         v: usize,
     ) -> Vector3<f64> {
-        let mut g = Vector3::zeros();
+        let mut g = self.shape_gradient(x, rotations, v);
         for &(e, sign) in self.adjacency.edges(v) {
             g += self.distance.gradient(x, e) * sign;
         }
-        for &(t, local) in self.adjacency.tets(v) {
-            g += self.shape.gradient(x, t, &rotations[t], local);
-        }
         g
+    }
+
+    /// The shape-matching part of ∂E/∂x_v (N).
+    fn shape_gradient(
+        &self,
+        x: &[Vector3<f64>],
+        rotations: &[Matrix3<f64>],
+        v: usize,
+    ) -> Vector3<f64> {
+        self.adjacency
+            .tets(v)
+            .iter()
+            .map(|&(t, local)| self.shape.gradient(x, t, &rotations[t], local))
+            .sum()
     }
 
     /// ∂E/∂x (N), one row per vertex (all vertices, constrained ones included).
@@ -93,29 +130,28 @@ impl ElasticEnergy {
             .collect()
     }
 
-    /// The block Gauss–Seidel step of vertex v: −B⁻¹ ∂E/∂x_v with B the positive definite
+    /// The block Gauss–Seidel step of vertex v, −B⁻¹ ∂E/∂x_v with B the positive definite
     /// 3×3 block of [`DistanceConstraints::hessian_block`] (projected) and
-    /// [`ShapeMatchingConstraints::vertex_block`].
+    /// [`ShapeMatchingConstraints::vertex_block`], and the gradient ∂E/∂x_v (N) it came from.
     pub fn vertex_step(
         &self,
         x: &[Vector3<f64>],
         rotations: &[Matrix3<f64>],
         v: usize,
-    ) -> Vector3<f64> {
-        let mut block = Matrix3::zeros();
-        for &(e, _) in self.adjacency.edges(v) {
-            block += self.distance.hessian_block(x, e, true);
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let mut block = Matrix3::identity() * self.shape_block[v];
+        let mut g = self.shape_gradient(x, rotations, v);
+        for &(e, sign) in self.adjacency.edges(v) {
+            let (edge_gradient, edge_block) = self.distance.gradient_and_block(x, e, true);
+            g += edge_gradient * sign;
+            block += edge_block;
         }
-        for &(t, _) in self.adjacency.tets(v) {
-            block += self.shape.vertex_block(t);
-        }
-        let g = self.vertex_gradient(x, rotations, v);
         let regularised = |b: Matrix3<f64>| b + Matrix3::identity() * (1e-9 * b.trace() / 3.0);
         let cholesky = block
             .cholesky()
             .or_else(|| regularised(block).cholesky())
             .expect("vertex block is positive semi-definite with positive trace");
-        -cholesky.solve(&g)
+        (-cholesky.solve(&g), g)
     }
 
     /// max_v |∂E/∂x_v| / F over the vertices `free` (0 when there are none).

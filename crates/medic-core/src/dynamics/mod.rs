@@ -19,5 +19,5 @@ pub use energy::ElasticEnergy;
 pub use error::SolverError;
 pub use material::Material;
 pub use params::{Method, SolveReport, SolverParams};
-pub use polar::polar_rotation;
+pub use polar::{polar_rotation, polar_rotation_step};
 pub use simulator::{Simulator, JACOBIAN_TOLERANCE, OUTER_TOLERANCE};

@@ -31,29 +31,62 @@ pub fn polar_rotation(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
     manifold_newton(&a, guess).unwrap_or_else(|| higham(&a))
 }
 
+/// One manifold Newton step of [`polar_rotation`] from `rotation` towards polar(`a`): the error
+/// left is of the order of the square of the step, so iterating it alongside a slowly changing
+/// `a` (XPBD iterations) tracks the polar factor. Falls back to [`polar_rotation`] where the
+/// step is not defined (G not positive definite, nearly singular or inverted `a`).
+pub fn polar_rotation_step(a: &Matrix3<f64>, rotation: &Matrix3<f64>) -> Matrix3<f64> {
+    let scale = a.norm();
+    if scale == 0.0 {
+        return *rotation;
+    }
+    let a = a / scale;
+    if a.determinant() <= NEAR_SINGULAR {
+        return svd_rotation(&a);
+    }
+    // No re-orthogonalisation: the drift of one product is at rounding, and every solve
+    // starts from `polar_rotation`, which removes it.
+    match manifold_step(&a, rotation) {
+        Some((r, _)) => r,
+        None => polar_rotation(&a, rotation),
+    }
+}
+
 /// Newton on SO(3) from `guess`; `None` when G loses definiteness or it does not settle.
 fn manifold_newton(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Option<Matrix3<f64>> {
     let mut r = *guess;
     for _ in 0..MAX_MANIFOLD_STEPS {
-        let m = r.transpose() * a;
-        let u = Vector3::new(
-            m[(2, 1)] - m[(1, 2)],
-            m[(0, 2)] - m[(2, 0)],
-            m[(1, 0)] - m[(0, 1)],
-        );
-        if u.norm() <= 1e-15 {
-            return Some(reorthogonalised(&r));
-        }
-        let s = (m + m.transpose()) * 0.5;
-        let g = Matrix3::identity() * s.trace() - s;
-        let omega = g.cholesky()?.solve(&u);
-        r *= cayley(&omega);
-        if omega.norm() <= FINAL_STEP {
+        let (next, step) = manifold_step(a, &r)?;
+        r = next;
+        if step <= FINAL_STEP {
             // Quadratic convergence: what is left after this step is O(|ω|²), below rounding.
             return Some(reorthogonalised(&r));
         }
     }
     None
+}
+
+/// R · cay(ω) with ω = G⁻¹ axial(M − Mᵀ), M = Rᵀ A, and |ω| (rad); `None` when G is not
+/// positive definite.
+fn manifold_step(a: &Matrix3<f64>, r: &Matrix3<f64>) -> Option<(Matrix3<f64>, f64)> {
+    let m = r.transpose() * a;
+    let u = Vector3::new(
+        m[(2, 1)] - m[(1, 2)],
+        m[(0, 2)] - m[(2, 0)],
+        m[(1, 0)] - m[(0, 1)],
+    );
+    if u.norm() <= 1e-15 {
+        return Some((*r, 0.0));
+    }
+    let s = (m + m.transpose()) * 0.5;
+    let g = Matrix3::identity() * s.trace() - s;
+    // Positive definite by its leading minors (Sylvester), then the 3×3 inverse in closed form.
+    let minor = g[(0, 0)] * g[(1, 1)] - g[(0, 1)] * g[(1, 0)];
+    if !(g[(0, 0)] > 0.0 && minor > 0.0 && g.determinant() > 0.0) {
+        return None;
+    }
+    let omega = g.try_inverse()? * u;
+    Some((r * cayley(&omega), omega.norm()))
 }
 
 /// One Newton–Schulz step R (3I − RᵀR) / 2: undoes the slow drift from orthogonality that
@@ -144,6 +177,24 @@ mod tests {
         let found = polar_rotation(&a, &Matrix3::identity());
         assert_rotation(&found);
         assert_relative_eq!(found, *r.matrix(), epsilon = 1e-13);
+    }
+
+    #[test]
+    fn one_step_squares_the_error() {
+        let r = Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::new(1.0, -1.0, 2.0)), 0.7);
+        let s = Matrix3::new(1.2, 0.1, 0.0, 0.1, 0.9, 0.2, 0.0, 0.2, 1.05);
+        let a = r.matrix() * s;
+        let exact = polar_rotation(&a, &Matrix3::identity());
+        let mut guess = exact * Rotation3::from_scaled_axis(Vector3::new(1e-3, -2e-3, 1e-3));
+        let mut errors = vec![(guess - exact).norm()];
+        for _ in 0..2 {
+            guess = polar_rotation_step(&a, &guess);
+            errors.push((guess - exact).norm());
+        }
+        println!("errors after 0, 1, 2 steps: {errors:?}");
+        assert!(errors[1] <= 10.0 * errors[0].powi(2), "{errors:?}");
+        assert!(errors[2] <= 1e-14, "{errors:?}");
+        assert_rotation(&guess);
     }
 
     #[test]

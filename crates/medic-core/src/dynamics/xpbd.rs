@@ -2,12 +2,17 @@
 //! form (α = 1/k, multiplier λ = −C/α, so the force on a vertex is Σ λ ∇C), iterated as
 //! parallel Gauss–Seidel over graph colours until the free vertices are in equilibrium.
 //!
-//! Each iteration first updates every tet's rotation R_t = polar(A_t) (and checks the residual
-//! there), then visits the colours in order with the rotations held: for every free vertex of a
-//! colour (in parallel) it sums the constraint forces and their 3×3 stiffness block B and moves
-//! the vertex by ω B⁻¹ Σ λ ∇C — a block successive-over-relaxation step on E. Its fixed point is exactly ∇_free E = 0 — unlike
-//! per-constraint projection with a mass (proximal) term, whose fixed points are biased by that
-//! term — so the solve reaches the minimum to the residual tolerance, not an iteration count.
+//! Each iteration visits the colours in order with the rotations R_t held: for every free
+//! vertex of a colour (in parallel) it sums the constraint forces and their 3×3 stiffness block
+//! B and moves the vertex by ω B⁻¹ Σ λ ∇C — a block successive-over-relaxation step on E. Then
+//! every R_t takes one polar-iteration step towards polar(A_t) (quadratically convergent, so the
+//! rotations track A_t as the iteration settles). The residual each iteration records is the
+//! sweep's own: the largest |∂E/∂x_v| / F met as each vertex was visited, so no separate
+//! gradient pass; once it is below the tolerance (or at the cap) the true residual, with the
+//! converged rotations, decides and is recorded. The fixed point is exactly
+//! ∇_free E = 0 — unlike per-constraint projection with a mass (proximal) term, whose fixed
+//! points are biased by that term — so the solve reaches the minimum to the residual tolerance,
+//! not an iteration count.
 use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector3};
@@ -36,9 +41,14 @@ pub(super) fn solve(
     let mut residual = energy.residual(x, rotations, free);
     report.record(residual, start.elapsed().as_secs_f64());
     while residual > params.tolerance && report.iterations < params.max_iterations {
-        sweep(energy, colouring, params.relaxation, x, rotations);
-        energy.update_rotations(x, rotations);
-        residual = energy.residual(x, rotations, free);
+        let largest_gradient = sweep(energy, colouring, params.relaxation, x, rotations);
+        energy.step_rotations(x, rotations);
+        residual = largest_gradient / energy.characteristic_force();
+        if residual <= params.tolerance || report.iterations + 1 == params.max_iterations {
+            // The last entry is the residual itself, with the converged rotations.
+            energy.update_rotations(x, rotations);
+            residual = energy.residual(x, rotations, free);
+        }
         report.iterations += 1;
         report.record(residual, start.elapsed().as_secs_f64());
     }
@@ -46,22 +56,26 @@ pub(super) fn solve(
     report
 }
 
-/// One Gauss–Seidel pass over all colours, each step scaled by `relaxation` (SOR).
+/// One Gauss–Seidel pass over all colours, each step scaled by `relaxation` (SOR); returns the
+/// largest |∂E/∂x_v| (N) met, each at the moment its vertex was visited.
 fn sweep(
     energy: &ElasticEnergy,
     colouring: &Colouring,
     relaxation: f64,
     x: &mut [Vector3<f64>],
     rotations: &[Matrix3<f64>],
-) {
+) -> f64 {
+    let mut largest: f64 = 0.0;
     for vertices in &colouring.vertices {
-        let steps: Vec<Vector3<f64>> = vertices
+        let steps: Vec<(Vector3<f64>, Vector3<f64>)> = vertices
             .par_iter()
             .with_min_len(MIN_VERTICES_PER_TASK)
             .map(|&v| energy.vertex_step(x, rotations, v))
             .collect();
-        for (&v, step) in vertices.iter().zip(steps) {
+        for (&v, (step, gradient)) in vertices.iter().zip(steps) {
             x[v] += step * relaxation;
+            largest = largest.max(gradient.norm());
         }
     }
+    largest
 }

@@ -82,7 +82,7 @@ impl DistanceConstraints {
     /// ∂(½kC²)/∂x_i (N) on the edge's first vertex; the second one gets the negative.
     pub fn gradient(&self, x: &[Vector3<f64>], e: usize) -> Vector3<f64> {
         let (n, length) = self.direction(x, e);
-        n * (self.stiffness[e] * (length - self.rest_length[e]))
+        self.gradient_along(e, &n, length)
     }
 
     /// K = ∂²(½kC²)/∂x_i² = k [n nᵀ + (1 − L/l)(I − n nᵀ)] (N/m); the edge's Hessian is
@@ -90,6 +90,34 @@ impl DistanceConstraints {
     /// edge), which is exactly the projection of the edge Hessian onto the PSD cone.
     pub fn hessian_block(&self, x: &[Vector3<f64>], e: usize, projected: bool) -> Matrix3<f64> {
         let (n, length) = self.direction(x, e);
+        self.block_along(e, &n, length, projected)
+    }
+
+    /// [`DistanceConstraints::gradient`] and [`DistanceConstraints::hessian_block`] together.
+    pub fn gradient_and_block(
+        &self,
+        x: &[Vector3<f64>],
+        e: usize,
+        projected: bool,
+    ) -> (Vector3<f64>, Matrix3<f64>) {
+        let (n, length) = self.direction(x, e);
+        (
+            self.gradient_along(e, &n, length),
+            self.block_along(e, &n, length, projected),
+        )
+    }
+
+    fn gradient_along(&self, e: usize, n: &Vector3<f64>, length: f64) -> Vector3<f64> {
+        n * (self.stiffness[e] * (length - self.rest_length[e]))
+    }
+
+    fn block_along(
+        &self,
+        e: usize,
+        n: &Vector3<f64>,
+        length: f64,
+        projected: bool,
+    ) -> Matrix3<f64> {
         let nn = n * n.transpose();
         let length = length.max(COLLAPSED * self.rest_length[e]);
         let mut transverse = 1.0 - self.rest_length[e] / length;

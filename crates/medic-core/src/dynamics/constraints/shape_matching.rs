@@ -8,7 +8,7 @@
 //! ∂²E_t/∂x_i∂x_j = k_t [(δ_ij − ¼) I − P_i G⁻¹ P_jᵀ], P_i = R [q_i]×.
 use nalgebra::{Matrix3, Vector3};
 
-use super::super::polar_rotation;
+use super::super::{polar_rotation, polar_rotation_step};
 use crate::mesh::TetMesh;
 
 /// One shape-matching constraint per tet.
@@ -52,13 +52,29 @@ impl ShapeMatchingConstraints {
 
     /// R_t = polar(A_t) at state `x`, warm-started from the rotation `guess`.
     pub fn rotation(&self, x: &[Vector3<f64>], t: usize, guess: &Matrix3<f64>) -> Matrix3<f64> {
+        polar_rotation(&self.deformation(x, t), guess)
+    }
+
+    /// One step of the polar iteration from `rotation` towards polar(A_t(x))
+    /// ([`polar_rotation_step`]).
+    pub fn rotation_step(
+        &self,
+        x: &[Vector3<f64>],
+        t: usize,
+        rotation: &Matrix3<f64>,
+    ) -> Matrix3<f64> {
+        polar_rotation_step(&self.deformation(x, t), rotation)
+    }
+
+    /// A_t = Σ_i (x_i − c_t) q_iᵀ (m²).
+    fn deformation(&self, x: &[Vector3<f64>], t: usize) -> Matrix3<f64> {
         let tet = &self.tets[t];
         let centroid = centroid(x, tet);
         let mut a = Matrix3::zeros();
         for (v, q) in tet.iter().zip(&self.rest_offsets[t]) {
             a += (x[*v] - centroid) * q.transpose();
         }
-        polar_rotation(&a, guess)
+        a
     }
 
     /// The four constraint vectors C_{t,i} (m) at `x` with rotation `rotation`.
@@ -111,14 +127,8 @@ impl ShapeMatchingConstraints {
         rotation: &Matrix3<f64>,
         projected: bool,
     ) -> [[Matrix3<f64>; 4]; 4] {
-        let tet = &self.tets[t];
         let q = &self.rest_offsets[t];
-        let centroid = centroid(x, tet);
-        let mut a = Matrix3::zeros();
-        for (v, qi) in tet.iter().zip(q) {
-            a += (x[*v] - centroid) * qi.transpose();
-        }
-        let s = rotation.transpose() * a;
+        let s = rotation.transpose() * self.deformation(x, t);
         let s = (s + s.transpose()) * 0.5;
         let g = Matrix3::identity() * s.trace() - s;
         let z = if projected {
