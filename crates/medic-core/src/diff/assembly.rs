@@ -80,10 +80,7 @@ impl HessianMatrix {
             // assembly: a buffer of its own.
             Err(_) => element_values(&mut vec![0.0; len]),
         });
-        for (vertices, weights) in attachments
-            .map(Attachments::hessian_weights)
-            .unwrap_or_default()
-        {
+        for (vertices, weights) in attachments.map_or(&[][..], Attachments::hessian_weights) {
             for (i, &a) in vertices.iter().enumerate() {
                 for (j, &b) in vertices.iter().enumerate() {
                     pattern.add_block(&mut values, a, b, &(Matrix3::identity() * weights[i][j]));

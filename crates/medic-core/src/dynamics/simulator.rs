@@ -266,7 +266,7 @@ impl Simulator {
             let Some(index) = &index else { break };
             let (terms, counts) =
                 chamfer_attachments(&self.mesh, &x, observation, index, sample_stiffness)?;
-            if terms.terms.is_empty() {
+            if terms.is_empty() {
                 break;
             }
             registration.model_to_cloud = counts.model_to_cloud;

@@ -6,6 +6,7 @@ use nalgebra::Vector3;
 use parry3d_f64::math::Vector;
 use parry3d_f64::query::PointQueryWithLocation;
 use parry3d_f64::shape::TriMesh;
+use rayon::prelude::*;
 
 use super::{PointCloudObservation, RegistrationError};
 use crate::dynamics::constraints::{Attachment, Attachments};
@@ -19,6 +20,9 @@ pub const FACE_SAMPLES: [[f64; 3]; 4] = [
     [1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0],
     [1.0 / 6.0, 1.0 / 6.0, 2.0 / 3.0],
 ];
+
+/// The fewest nearest-point queries per rayon task (each takes about a microsecond).
+const QUERIES_PER_TASK: usize = 256;
 
 /// A KD-tree over the cloud, built once per observation.
 pub struct CloudIndex {
@@ -90,26 +94,31 @@ pub fn chamfer_attachments(
     let close = |a: &Vector3<f64>, b: &Vector3<f64>| {
         observation.max_distance.is_none_or(|d| (a - b).norm() <= d)
     };
-    let mut model_to_cloud = Vec::new();
-    for face in &visible {
-        for barycentric in FACE_SAMPLES {
-            let sample: Vector3<f64> = (0..3).map(|i| x[face[i]] * barycentric[i]).sum();
-            let target = index.nearest(&sample);
-            if close(&sample, &target) {
-                model_to_cloud.push((*face, barycentric, target));
-            }
-        }
-    }
+    // Queries in parallel, collected in input order (the same terms for any thread count).
+    let model_to_cloud: Vec<([usize; 3], [f64; 3], Vector3<f64>)> = visible
+        .par_iter()
+        .with_min_len(QUERIES_PER_TASK / FACE_SAMPLES.len())
+        .flat_map_iter(|face| {
+            FACE_SAMPLES.into_iter().filter_map(|barycentric| {
+                let sample: Vector3<f64> = (0..3).map(|i| x[face[i]] * barycentric[i]).sum();
+                let target = index.nearest(&sample);
+                close(&sample, &target).then_some((*face, barycentric, target))
+            })
+        })
+        .collect();
     let surface = visible_surface(x, &visible);
-    let mut cloud_to_model = Vec::new();
-    for q in &index.points {
-        let (projection, (triangle, location)) =
-            surface.project_local_point_and_get_location(Vector::new(q.x, q.y, q.z), false);
-        let point = Vector3::new(projection.point.x, projection.point.y, projection.point.z);
-        if let (Some(barycentric), true) = (location.barycentric_coordinates(), close(&point, q)) {
-            cloud_to_model.push((visible[triangle as usize], barycentric, *q));
-        }
-    }
+    let cloud_to_model: Vec<([usize; 3], [f64; 3], Vector3<f64>)> = index
+        .points
+        .par_iter()
+        .with_min_len(QUERIES_PER_TASK)
+        .filter_map(|q| {
+            let (projection, (triangle, location)) =
+                surface.project_local_point_and_get_location(Vector::new(q.x, q.y, q.z), false);
+            let point = Vector3::new(projection.point.x, projection.point.y, projection.point.z);
+            let barycentric = location.barycentric_coordinates()?;
+            close(&point, q).then_some((visible[triangle as usize], barycentric, *q))
+        })
+        .collect();
     let samples = (visible.len() * FACE_SAMPLES.len()) as f64;
     let counts = ChamferCounts {
         model_to_cloud: model_to_cloud.len(),
@@ -129,7 +138,7 @@ pub fn chamfer_attachments(
                 }),
         );
     }
-    Ok((Attachments { terms }, counts))
+    Ok((Attachments::new(terms), counts))
 }
 
 /// The visible faces at state `x` as a parry triangle mesh (its triangle i is `visible[i]`).

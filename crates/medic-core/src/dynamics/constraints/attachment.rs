@@ -39,14 +39,34 @@ impl Attachment {
     }
 }
 
-/// The attachment family: a list of terms.
+/// The attachment family: a list of terms, and their Hessian grouped by triangle (built once:
+/// every assembly of a solve adds it).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Attachments {
-    /// The terms.
-    pub terms: Vec<Attachment>,
+    terms: Vec<Attachment>,
+    hessian_weights: Vec<([usize; 3], [[f64; 3]; 3])>,
 }
 
 impl Attachments {
+    /// The family of `terms`.
+    pub fn new(terms: Vec<Attachment>) -> Self {
+        let hessian_weights = grouped_weights(&terms);
+        Self {
+            terms,
+            hessian_weights,
+        }
+    }
+
+    /// The terms.
+    pub fn terms(&self) -> &[Attachment] {
+        &self.terms
+    }
+
+    /// Whether there is no term.
+    pub fn is_empty(&self) -> bool {
+        self.terms.is_empty()
+    }
+
     /// Σ ½ k |s − q|² (J), summed in order.
     pub fn energy(&self, x: &[Vector3<f64>]) -> f64 {
         self.terms.iter().map(|a| a.energy(x)).sum()
@@ -55,23 +75,8 @@ impl Attachments {
     /// The Hessian grouped by triangle: for each distinct vertex triple, w_ij = Σ k b_i b_j
     /// (N/m) over its terms, so block (i, j) of the (constant, positive semi-definite) Hessian
     /// is w_ij I. Sorted by triple.
-    pub fn hessian_weights(&self) -> Vec<([usize; 3], [[f64; 3]; 3])> {
-        let mut order: Vec<usize> = (0..self.terms.len()).collect();
-        order.sort_by_key(|&t| self.terms[t].vertices);
-        let mut grouped: Vec<([usize; 3], [[f64; 3]; 3])> = Vec::new();
-        for t in order {
-            let term = &self.terms[t];
-            if grouped.last().is_none_or(|(v, _)| *v != term.vertices) {
-                grouped.push((term.vertices, [[0.0; 3]; 3]));
-            }
-            let weights = &mut grouped.last_mut().expect("pushed above").1;
-            for (i, row) in weights.iter_mut().enumerate() {
-                for (j, w) in row.iter_mut().enumerate() {
-                    *w += term.stiffness * term.barycentric[i] * term.barycentric[j];
-                }
-            }
-        }
-        grouped
+    pub fn hessian_weights(&self) -> &[([usize; 3], [[f64; 3]; 3])] {
+        &self.hessian_weights
     }
 
     /// Adds ∂E/∂x to `gradient` (one row per vertex, N).
@@ -82,6 +87,26 @@ impl Attachments {
             }
         }
     }
+}
+
+/// [`Attachments::hessian_weights`] of `terms`.
+fn grouped_weights(terms: &[Attachment]) -> Vec<([usize; 3], [[f64; 3]; 3])> {
+    let mut order: Vec<usize> = (0..terms.len()).collect();
+    order.sort_by_key(|&t| terms[t].vertices);
+    let mut grouped: Vec<([usize; 3], [[f64; 3]; 3])> = Vec::new();
+    for t in order {
+        let term = &terms[t];
+        if grouped.last().is_none_or(|(v, _)| *v != term.vertices) {
+            grouped.push((term.vertices, [[0.0; 3]; 3]));
+        }
+        let weights = &mut grouped.last_mut().expect("pushed above").1;
+        for (i, row) in weights.iter_mut().enumerate() {
+            for (j, w) in row.iter_mut().enumerate() {
+                *w += term.stiffness * term.barycentric[i] * term.barycentric[j];
+            }
+        }
+    }
+    grouped
 }
 
 #[cfg(test)]
@@ -96,20 +121,18 @@ mod tests {
             target: Vector3::zeros(),
             stiffness,
         };
-        let attachments = Attachments {
-            terms: vec![
-                term([4, 1, 2], [0.2, 0.5, 0.3], 3.0),
-                term([0, 1, 2], [0.6, 0.2, 0.2], 5.0),
-                term([4, 1, 2], [0.1, 0.1, 0.8], 2.0),
-            ],
-        };
+        let attachments = Attachments::new(vec![
+            term([4, 1, 2], [0.2, 0.5, 0.3], 3.0),
+            term([0, 1, 2], [0.6, 0.2, 0.2], 5.0),
+            term([4, 1, 2], [0.1, 0.1, 0.8], 2.0),
+        ]);
         let grouped = attachments.hessian_weights();
         assert_eq!(grouped.len(), 2);
         assert_eq!(grouped[1].0, [4, 1, 2]);
         for i in 0..3 {
             for j in 0..3 {
                 let block = |t: &Attachment| t.stiffness * t.barycentric[i] * t.barycentric[j];
-                let expected = block(&attachments.terms[0]) + block(&attachments.terms[2]);
+                let expected = block(&attachments.terms()[0]) + block(&attachments.terms()[2]);
                 assert!((grouped[1].1[i][j] - expected).abs() <= 1e-15);
             }
         }
@@ -128,7 +151,7 @@ mod tests {
             target: Vector3::new(0.004, 0.003, 0.002),
             stiffness: 40.0,
         };
-        let weights = Attachments { terms: vec![term] }.hessian_weights()[0].1;
+        let weights = Attachments::new(vec![term]).hessian_weights()[0].1;
         let h = 1e-7;
         for v in 0..3 {
             for k in 0..3 {
