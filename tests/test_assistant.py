@@ -88,3 +88,32 @@ def test_a_pixel_without_depth_is_a_perception_error(session):
     points = world.stereo.point_cloud(left, right)
     with pytest.raises(medic.PerceptionError, match="no depth"):
         assistant.pixel_point(points, [-50.0, -50.0])
+
+
+class _IndefiniteExactHessian:
+    """A simulator stand-in whose exact J_d always fails (not PD); records what was asked."""
+
+    def __init__(self) -> None:
+        self.calls: list[str] = []
+
+    def jacobian(self, x: np.ndarray, p: np.ndarray, curvature: str = "exact") -> np.ndarray:
+        self.calls.append(curvature)
+        if curvature == "exact":
+            raise medic.SolverError("not positive definite")
+        return np.zeros((len(x), 3, 3))
+
+
+def test_exact_jacobian_is_retried_only_every_exact_jacobian_retry_steps() -> None:
+    assistant = medic.Assistant.__new__(medic.Assistant)
+    assistant.params = medic.AssistantParams(exact_jacobian_retry=3)
+    assistant.simulator = _IndefiniteExactHessian()
+    assistant._exact_jacobian_failed = None
+    x, p = np.zeros((4, 3)), np.zeros(3)
+    records = [medic.StepRecord(index=k, status="held") for k in range(7)]
+    for record in records:
+        assistant._jacobian(x, p, record)
+    tried = [c for c in assistant.simulator.calls if c == "exact"]
+    assert len(tried) == 3  # steps 0, 3 and 6
+    assert assistant.simulator.calls.count("projected") == 7
+    assert all(len(r.fallbacks) == 1 for r in records)
+    assert records[5].fallbacks[0].endswith("not PD at step 3)")

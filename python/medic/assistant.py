@@ -85,6 +85,10 @@ class AssistantParams:
     friction_cone: float | None = 0.5
     """Tangential/normal ratio of the displacement since contact that steps keep within (None:
     no limit, the paper's rigid coupling): a pushed contact slips outside its friction cone."""
+    exact_jacobian_retry: int = 10
+    """After the exact Hessian at a registered state is found not positive definite, J_d takes
+    the PSD-projected one (DESIGN.md §3) for this many steps before the exact one is tried
+    again (a failed try costs an assembly and a factorization attempt)."""
     solve_tolerance: float = 1e-4
     """Residual tolerance of the model's solves (dimensionless: the largest free-vertex force
     over the characteristic edge force; the forward model's default is 1e-10). 1e-4 leaves
@@ -367,6 +371,8 @@ class Assistant:
         self._controller = p.controller()
         self._held_in_a_row = 0
         self._registration_energy: float | None = None
+        self._exact_jacobian_failed: int | None = None
+        """The step at which the exact Hessian was last found not positive definite."""
         self.grasps += 1
         self.status = "in contact"
 
@@ -647,6 +653,7 @@ class Assistant:
         sim.couple(face, radius=p.contact_radius, x=x)
         self.p0, self.surface_tip, self.contact_face = sim.p0, point, face
         self._registration_energy = None
+        self._exact_jacobian_failed = None
         self._controller = p.controller()
         record.events.append(
             {
@@ -673,12 +680,20 @@ class Assistant:
 
     def _jacobian(self, x: np.ndarray, p_model: np.ndarray, record: StepRecord) -> np.ndarray:
         """J_d at the registered state from the exact Hessian, or (DESIGN.md §3, the loop only)
-        from the PSD-projected one where the exact one is not positive definite."""
-        try:
-            return self.simulator.jacobian(x, p_model)
-        except SolverError:
-            record.fallbacks.append("J_d from the PSD-projected Hessian (exact one not PD)")
-            return self.simulator.jacobian(x, p_model, curvature="projected")
+        from the PSD-projected one where the exact one is not positive definite — then for the
+        next ``exact_jacobian_retry`` steps without trying the exact one."""
+        step, failed = record.index, self._exact_jacobian_failed
+        if failed is None or step - failed >= self.params.exact_jacobian_retry:
+            try:
+                jacobian = self.simulator.jacobian(x, p_model)
+                self._exact_jacobian_failed = None
+                return jacobian
+            except SolverError:
+                self._exact_jacobian_failed = failed = step
+        record.fallbacks.append(
+            f"J_d from the PSD-projected Hessian (the exact one was not PD at step {failed})"
+        )
+        return self.simulator.jacobian(x, p_model, curvature="projected")
 
 
 @contextmanager
