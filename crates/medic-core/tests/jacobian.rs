@@ -5,6 +5,7 @@ mod common;
 use common::{box_scene, centroid, simulator, top_face_near};
 use medic_core::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
 use medic_core::dynamics::{Method, Simulator, SolverError, JACOBIAN_TOLERANCE};
+use medic_core::mesh::TetMesh;
 use nalgebra::{Matrix3, Vector3};
 
 fn relative_frobenius(a: &[Matrix3<f64>], b: &[Matrix3<f64>]) -> f64 {
@@ -219,20 +220,23 @@ fn newton_and_xpbd_reach_the_same_state() {
     assert!(gap <= 1e-7, "Newton and XPBD differ by {gap:e} m");
 }
 
+/// Every vertex squashed to a third of its height: edges compressed threefold, the exact
+/// Hessian indefinite.
+fn squashed(mesh: &TetMesh) -> Vec<Vector3<f64>> {
+    mesh.vertices()
+        .iter()
+        .map(|v| Vector3::new(v.x, v.y, v.z / 3.0))
+        .collect()
+}
+
 #[test]
 fn indefinite_hessian_raises_instead_of_returning_nan() {
     let (mesh, fixed) = box_scene();
     let mut sim = simulator(&mesh, &fixed, Method::Newton);
     let face = top_face_near(&mesh, 0.015, 0.015);
     sim.couple(mesh.vertices(), face, None).unwrap();
-    // Squash everything to a third of its height: edges compressed threefold.
-    let squashed: Vec<Vector3<f64>> = mesh
-        .vertices()
-        .iter()
-        .map(|v| Vector3::new(v.x, v.y, v.z / 3.0))
-        .collect();
     let p = centroid(&mesh, face);
-    let result = sim.jacobian(&squashed, &p);
+    let result = sim.jacobian(&squashed(&mesh), &p);
     assert!(
         matches!(result, Err(SolverError::NotPositiveDefinite(_))),
         "{result:?}"
@@ -246,13 +250,8 @@ fn non_positive_curvature_in_cg_is_reported_without_a_factorization() {
     let face = top_face_near(&mesh, 0.015, 0.015);
     sim.couple(mesh.vertices(), face, None).unwrap();
     let p = centroid(&mesh, face);
-    let squashed: Vec<Vector3<f64>> = mesh
-        .vertices()
-        .iter()
-        .map(|v| Vector3::new(v.x, v.y, v.z / 3.0))
-        .collect();
     let (pattern, at_rest) = sim.hessian(mesh.vertices(), &p, Curvature::Exact).unwrap();
-    let (_, indefinite) = sim.hessian(&squashed, &p, Curvature::Exact).unwrap();
+    let (_, indefinite) = sim.hessian(&squashed(&mesh), &p, Curvature::Exact).unwrap();
     let rhs = || vec![1.0; pattern.n_dofs()];
     // The reference: a fresh Cholesky of the squashed Hessian breaks down.
     let mut fresh = ReusingSolver::default();

@@ -112,17 +112,21 @@ impl HessianPattern {
         for (t, tet) in mesh.tets().iter().enumerate() {
             for (b, &(i, j)) in TET_BLOCKS.iter().enumerate() {
                 let base = t * TET_ENTRIES + b * 9;
-                for (entry, &slot) in pattern.block_slots(tet[i], tet[j]).iter().enumerate() {
-                    if slot != NO_SLOT {
-                        pairs.push((slot, (base + entry) as u32));
-                    }
-                }
-                if i != j {
-                    // Block (j, i): entry (r, c) is entry (c, r) of block (i, j).
-                    for (entry, &slot) in pattern.block_slots(tet[j], tet[i]).iter().enumerate() {
+                // Block (i, j) as stored, and block (j, i) as its transpose: entry (r, c) of
+                // block (j, i) is entry (c, r) of block (i, j).
+                let mirrors = if i == j { 1 } else { 2 };
+                for (row, col, transposed) in
+                    [(i, j, false), (j, i, true)].into_iter().take(mirrors)
+                {
+                    for (entry, &slot) in pattern.block_slots(tet[row], tet[col]).iter().enumerate()
+                    {
                         if slot != NO_SLOT {
-                            let transposed = (entry % 3) * 3 + entry / 3;
-                            pairs.push((slot, (base + transposed) as u32));
+                            let source = if transposed {
+                                (entry % 3) * 3 + entry / 3
+                            } else {
+                                entry
+                            };
+                            pairs.push((slot, (base + source) as u32));
                         }
                     }
                 }

@@ -16,19 +16,15 @@ const FINAL_STEP: f64 = 1e-8;
 /// From it, Newton's method on SO(3) solves the optimality condition "Rᵀ A symmetric":
 /// with M = Rᵀ A, S = sym(M), G = tr(S) I − S, the step ω = G⁻¹ axial(M − Mᵀ) is applied as
 /// R ← R · cay(ω) (the derivative formula of DESIGN.md §3 in reverse), converging quadratically
-/// in one or two steps from a warm start (the last one shorter than [`FINAL_STEP`]). A guess too far off (G not positive definite) falls
-/// back to Higham's iteration X ← ½(X + X⁻ᵀ) on A, and inverted or nearly singular A to the SVD
-/// with the sign of the smallest singular direction flipped.
+/// in one or two steps from a warm start (the last one shorter than [`FINAL_STEP`]). A guess
+/// too far off (G not positive definite) falls back to Higham's iteration X ← ½(X + X⁻ᵀ) on A,
+/// and inverted or nearly singular A to the SVD with the sign of the smallest singular
+/// direction flipped.
 pub fn polar_rotation(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
-    let scale = a.norm();
-    if scale == 0.0 {
-        return *guess;
+    match regular(a, guess) {
+        Ok(a) => manifold_newton(&a, guess).unwrap_or_else(|| higham(&a)),
+        Err(rotation) => rotation,
     }
-    let a = a / scale;
-    if a.determinant() <= NEAR_SINGULAR {
-        return svd_rotation(&a);
-    }
-    manifold_newton(&a, guess).unwrap_or_else(|| higham(&a))
 }
 
 /// One manifold Newton step of [`polar_rotation`] from `rotation` towards polar(`a`): the error
@@ -36,20 +32,26 @@ pub fn polar_rotation(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
 /// `a` (XPBD iterations) tracks the polar factor. Falls back to [`polar_rotation`] where the
 /// step is not defined (G not positive definite, nearly singular or inverted `a`).
 pub fn polar_rotation_step(a: &Matrix3<f64>, rotation: &Matrix3<f64>) -> Matrix3<f64> {
+    // No re-orthogonalisation: the drift of one product is at rounding, and every solve
+    // starts from `polar_rotation`, which removes it.
+    match regular(a, rotation) {
+        Ok(a) => manifold_step(&a, rotation).map_or_else(|| polar_rotation(&a, rotation), |s| s.0),
+        Err(rotation) => rotation,
+    }
+}
+
+/// `a / ‖a‖_F` when the iterations apply; otherwise the answer itself: `guess` for a zero `a`,
+/// the SVD's rotation for a nearly singular or inverted one.
+fn regular(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Result<Matrix3<f64>, Matrix3<f64>> {
     let scale = a.norm();
     if scale == 0.0 {
-        return *rotation;
+        return Err(*guess);
     }
     let a = a / scale;
     if a.determinant() <= NEAR_SINGULAR {
-        return svd_rotation(&a);
+        return Err(svd_rotation(&a));
     }
-    // No re-orthogonalisation: the drift of one product is at rounding, and every solve
-    // starts from `polar_rotation`, which removes it.
-    match manifold_step(&a, rotation) {
-        Some((r, _)) => r,
-        None => polar_rotation(&a, rotation),
-    }
+    Ok(a)
 }
 
 /// Newton on SO(3) from `guess`; `None` when G loses definiteness or it does not settle.
