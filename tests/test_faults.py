@@ -2,6 +2,8 @@
 command reaches the arm while the data is bad, the event is recorded, and the loop recovers when
 the data returns or ends with a clear status — never a traceback out of ``Assistant.step``."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -146,6 +148,24 @@ def test_solver_not_converging(loop):
     assert "did not converge" in records[0].events[0]["detail"]
     assistant.simulator.params = params
     recovers(world, arm, assistant)
+
+
+def test_solve_stopped_near_its_tolerance_is_used_and_recorded(loop):
+    """A registered solve capped short of its tolerance is used when its residual is within
+    accepted_residual (a recorded fall-back), and holds the frame otherwise."""
+    world, arm, assistant = loop
+    params = assistant.simulator.params
+    assistant.simulator.params = medic.SolverParams(tolerance=1e-14, max_iterations=3)
+    before = arm.servo_calls
+    record = assistant.step(*world.frame())
+    assert not record.solver["converged"]
+    assert record.solver["residual"] <= assistant.params.accepted_residual
+    assert record.commanded and arm.servo_calls > before
+    assert any("solve stopped at residual" in f for f in record.fallbacks)
+    assistant.params = dataclasses.replace(assistant.params, accepted_residual=1e-15)
+    records = bad_steps(world, arm, assistant, 1)
+    assert "did not converge" in records[0].events[0]["detail"]
+    assistant.simulator.params = params
 
 
 def test_psm_timeout_ends_the_run_with_the_arm_held(loop):

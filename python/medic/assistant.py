@@ -95,6 +95,13 @@ class AssistantParams:
     displacements of about 1e-4 cell (0.5 µm), three orders below the 1 mm cloud voxel the
     registered state is fitted to, and saves 1–2 of a registered solve's 4–5 Newton
     iterations."""
+    accepted_residual: float = 1e-3
+    """A model solve that stops short of ``solve_tolerance`` at its cap is still used when its
+    residual is at most this (recorded as a fall-back; above it the frame is held). Where the
+    exact Hessian of a registered state is not positive definite, the projected-Newton
+    iteration can creep at 2e-4–9e-4 (P1 seed 5 held its last 11 frames that way at the
+    50-iteration cap); 1e-3 still leaves displacements of about 5 µm against the 1 mm cloud
+    voxel."""
     registration_weight: float = 1.0
     registration_iterations: int = 1
     """Outer (correspondence) iterations per registered solve; each frame continues from the
@@ -261,7 +268,10 @@ class Assistant:
             mesh, fixed = model
         material = Material(p.distance_modulus, p.shape_modulus)
         self.simulator = Simulator(
-            mesh, fixed, material=material, params=SolverParams(tolerance=p.solve_tolerance)
+            mesh,
+            fixed,
+            material=material,
+            params=SolverParams(tolerance=p.solve_tolerance),
         )
         self.x0 = mesh.vertices
         self.dissection = Dissection(mesh, self.x0, q1, q2)
@@ -551,7 +561,7 @@ class Assistant:
         }
         if registration is None or registration.fell_back:
             raise PerceptionError("no usable cloud point: registration fell back to the model")
-        if not report.converged:
+        if not self._accepted(report, record):
             raise SolverError(
                 f"the registered solve did not converge (residual {report.residual:.2e})"
             )
@@ -587,6 +597,19 @@ class Assistant:
                 self.stream.step(dp)
             record.dp = dp.tolist()
             record.commanded = True
+
+    def _accepted(self, report: Any, record: StepRecord) -> bool:
+        """Whether a model solve's state may be used: converged, or stopped at its cap with a
+        residual of at most ``accepted_residual`` (recorded as a fall-back)."""
+        if report.converged:
+            return True
+        if report.residual <= self.params.accepted_residual:
+            record.fallbacks.append(
+                f"solve stopped at residual {report.residual:.1e} after {report.iterations} "
+                f"iterations (accepted up to {self.params.accepted_residual:g})"
+            )
+            return True
+        return False
 
     def _inside_friction_cone(
         self, p_model: np.ndarray, dp: np.ndarray, record: StepRecord
@@ -639,7 +662,7 @@ class Assistant:
         tip = self.stream.measured_position()
         x = sim.solve(self.x, tip, observation=observation)
         pressed = None
-        if sim.last_report.converged:
+        if self._accepted(sim.last_report, record):
             self.x = x
             probe = p.approach_standoff + p.press_depth
             pressed = pressed_face(sim.mesh, x, tip, self.contact_normal, probe_depth=probe)
