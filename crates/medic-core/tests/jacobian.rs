@@ -2,7 +2,7 @@
 //! J_d of candidate faces; CG reuse; Newton against XPBD.
 mod common;
 
-use common::{box_scene, centroid, simulator, top_face_near};
+use common::{box_scene, centroid, simulator, squashed, top_face_near};
 use medic_core::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
 use medic_core::dynamics::{Method, Simulator, SolverError, JACOBIAN_TOLERANCE};
 use medic_core::mesh::TetMesh;
@@ -218,15 +218,6 @@ fn newton_and_xpbd_reach_the_same_state() {
         .fold(0.0, f64::max);
     println!("Newton vs XPBD: max vertex distance {gap:e} m");
     assert!(gap <= 1e-7, "Newton and XPBD differ by {gap:e} m");
-}
-
-/// Every vertex squashed to a third of its height: edges compressed threefold, the exact
-/// Hessian indefinite.
-fn squashed(mesh: &TetMesh) -> Vec<Vector3<f64>> {
-    mesh.vertices()
-        .iter()
-        .map(|v| Vector3::new(v.x, v.y, v.z / 3.0))
-        .collect()
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! Second-order machinery (DESIGN.md §3 "Deformation Jacobian", "Cost"): the sparse Hessian of
 //! the energy assembled into faer with a pattern and symbolic Cholesky built once per mesh, the
-//! reusable factorization with preconditioned CG, and J_d = dx/dp by implicit differentiation.
+//! reusable factorization with preconditioned CG and the trust-region Newton step, and
+//! J_d = dx/dp by implicit differentiation.
 mod assembly;
 mod cg;
 mod factor;
@@ -9,6 +10,7 @@ mod pattern;
 mod reuse;
 mod selected_inverse;
 mod supernodal;
+mod trust_region;
 
 pub use assembly::{Curvature, HessianMatrix};
 pub use cg::{pcg, CgOutcome};
@@ -18,3 +20,4 @@ pub use pattern::HessianPattern;
 pub use reuse::{LinearSolveReport, ReusePolicy, ReusingSolver};
 pub use selected_inverse::SelectedInverse;
 pub use supernodal::{SupernodalCholesky, SupernodalSymbolic, SupernodeLayout};
+pub use trust_region::{steihaug, TrustRegionStep};

@@ -2,10 +2,11 @@
 //! "Cost"): preconditioned CG with the stale factor first, a fresh factorization when CG fails
 //! or, for the next solve, when it needed more than a set number of iterations. A direction of
 //! non-positive curvature met by CG proves the matrix is not positive definite: that is
-//! reported at once, without the factorization that would fail.
+//! reported at once, without the factorization that would fail. Newton's trust-region steps
+//! reuse the factorization the same way as their preconditioner.
 use std::time::Instant;
 
-use super::{pcg, Factorization, HessianMatrix, HessianPattern};
+use super::{pcg, steihaug, Factorization, HessianMatrix, HessianPattern, TrustRegionStep};
 use crate::dynamics::SolverError;
 
 /// When to trust the stale factorization.
@@ -113,5 +114,55 @@ impl ReusingSolver {
         report.factorized = true;
         report.seconds = start.elapsed().as_secs_f64();
         Ok(report)
+    }
+
+    /// The trust-region Newton step for the model with gradient `gradient` (DOF order) and
+    /// Hessian `matrix` within M-norm radius `radius` ([`steihaug`]), preconditioned by the
+    /// stored factorization while it serves (a usable step within the policy's iterations). A
+    /// fresh preconditioner is the Cholesky of `matrix` or, where that is not positive
+    /// definite, of `positive_definite()` (the PSD-projected Hessian).
+    ///
+    /// # Errors
+    /// [`SolverError::NotPositiveDefinite`] when neither matrix can be factored.
+    pub fn trust_region_step(
+        &mut self,
+        pattern: &HessianPattern,
+        matrix: &HessianMatrix,
+        positive_definite: impl FnOnce() -> HessianMatrix,
+        gradient: &[f64],
+        radius: f64,
+        tolerance: f64,
+    ) -> Result<TrustRegionStep, SolverError> {
+        let max_iterations = self.policy.max_iterations;
+        let step = |factor: &Factorization| {
+            steihaug(
+                pattern,
+                matrix,
+                factor,
+                gradient,
+                radius,
+                tolerance,
+                max_iterations,
+            )
+        };
+        if let (Some(factor), false) = (&self.factor, self.refactor_next) {
+            let reused = step(factor);
+            if reused.is_usable() {
+                self.refactor_next = reused.iterations > self.policy.refactor_after;
+                return Ok(reused);
+            }
+        }
+        self.factorizations += 1;
+        let factor = match Factorization::new(pattern, matrix) {
+            Err(SolverError::NotPositiveDefinite(_)) => {
+                self.factorizations += 1;
+                Factorization::new(pattern, &positive_definite())?
+            }
+            result => result?,
+        };
+        let fresh = step(&factor);
+        self.factor = Some(factor);
+        self.refactor_next = false;
+        Ok(fresh)
     }
 }

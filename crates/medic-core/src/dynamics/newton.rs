@@ -1,8 +1,11 @@
 //! Newton's method on the energy (DESIGN.md §3 "Forward model"), stopping at the same
-//! dimensionless residual as XPBD. The search direction solves with the exact Hessian where it
-//! is positive definite (quadratic convergence near the minimum) and with the per-element
-//! PSD-projected Hessian where it is not; linear solves reuse the last factorization;
-//! backtracking line search on E.
+//! dimensionless residual as XPBD: a trust-region method on the exact Hessian, each step by
+//! Steihaug–Toint CG preconditioned with the last factorization (of the exact Hessian where it
+//! is positive definite, else of the per-element PSD-projected one). Where the exact Hessian is
+//! positive definite and the region large, the step is the Newton step (quadratic
+//! convergence); where it is indefinite, CG follows the negative curvature to the boundary and
+//! the region grows while the model predicts well — a projected-Newton line search instead
+//! crept along such directions (≈4e-8 J per step, DESIGN.md §3).
 use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector3};
@@ -13,9 +16,17 @@ use crate::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
 
 /// Relative accuracy of each Newton system (inexact Newton forcing term).
 const FORCING: f64 = 1e-4;
-/// Armijo constant and the most step halvings per line search.
-const ARMIJO: f64 = 1e-4;
-const MAX_HALVINGS: usize = 30;
+/// A step is accepted when the actual decrease is at least this fraction of the predicted one.
+const ACCEPT: f64 = 1e-4;
+/// Below this ratio of actual to predicted decrease the radius shrinks to a quarter of the
+/// step; above `EXPAND` (with the step on the boundary) it doubles.
+const SHRINK: f64 = 0.25;
+const EXPAND: f64 = 0.75;
+/// The most rejected steps in a row before the solve stops where it is.
+const MAX_REJECTIONS: usize = 30;
+/// Relative round-off slack on energy comparisons, which lets the last steps near the minimum
+/// through.
+const ENERGY_SLACK: f64 = 1e-13;
 
 /// What Newton needs besides the state: the energy, the pattern, which vertices are free and
 /// coupled, and the reusable linear solver.
@@ -80,47 +91,59 @@ pub(super) fn solve(
     report.record(residual, start.elapsed().as_secs_f64());
     let n = pattern.n_dofs();
     let factorizations_before = linear.factorizations();
+    let mut radius = f64::INFINITY;
+    let assemble = |x: &[Vector3<f64>], rotations: &[Matrix3<f64>], curvature| {
+        HessianMatrix::assemble_with(
+            pattern,
+            energy,
+            attachments,
+            x,
+            rotations,
+            is_coupled,
+            curvature,
+        )
+    };
     while residual > params.tolerance && report.iterations < params.max_iterations {
-        let mut descent = vec![0.0; n];
+        let mut gradient_dofs = vec![0.0; n];
         for &v in free {
             let b = pattern
                 .vertex_block(v)
                 .expect("free vertices are not fixed");
             for k in 0..3 {
-                descent[3 * b + k] = -gradient[v][k];
+                gradient_dofs[3 * b + k] = gradient[v][k];
             }
         }
-        let mut direction = None;
-        for curvature in [Curvature::Exact, Curvature::Projected] {
-            let hessian = HessianMatrix::assemble_with(
+        let hessian = assemble(x, rotations, Curvature::Exact);
+        let mut accepted = None;
+        for _ in 0..MAX_REJECTIONS {
+            let step = linear.trust_region_step(
                 pattern,
-                energy,
-                attachments,
-                x,
-                rotations,
-                is_coupled,
-                curvature,
-            );
-            let mut step = descent.clone();
-            match linear.solve(pattern, &hessian, &mut step, None, FORCING) {
-                Ok(linear_report) => {
-                    report.linear_iterations += linear_report.cg_iterations;
-                    let slope: f64 = step.iter().zip(&descent).map(|(s, d)| -s * d).sum();
-                    if slope < 0.0 {
-                        direction = Some(step);
-                        break;
-                    }
-                }
-                Err(SolverError::NotPositiveDefinite(_)) if curvature == Curvature::Exact => {}
-                Err(error) => return Err(error),
+                &hessian,
+                || assemble(x, rotations, Curvature::Projected),
+                &gradient_dofs,
+                radius,
+                FORCING,
+            )?;
+            report.linear_iterations += step.iterations;
+            radius = step.radius;
+            let trial = Trial::new(problem, x, rotations, &step.step);
+            let slack = ENERGY_SLACK * energy_now.abs();
+            let ratio = (energy_now - trial.energy + slack) / step.predicted_decrease.max(slack);
+            if ratio < SHRINK {
+                radius = SHRINK * step.norm;
+            } else if ratio > EXPAND && step.on_boundary {
+                radius *= 2.0;
+            }
+            if ratio > ACCEPT {
+                accepted = Some(trial);
+                break;
             }
         }
-        let direction = direction.ok_or_else(|| {
-            SolverError::NotPositiveDefinite(
-                "no descent direction from the projected Hessian".into(),
-            )
-        })?;
-        energy_now = line_search(problem, &gradient, &direction, energy_now, x, rotations);
+        let Some(trial) = accepted else {
+            // No decrease found: stay put (the caller sees the residual unchanged).
+            break;
+        };
+        energy_now = trial.accept(x, rotations);
         gradient = problem.gradient(x, rotations);
         residual = problem.residual(&gradient);
         report.iterations += 1;
@@ -131,50 +154,49 @@ pub(super) fn solve(
     Ok(report)
 }
 
-/// Backtracking on E along `direction` (DOF order) from `x`, whose energy is `e0` (J); leaves
-/// `x` and `rotations` at the accepted point and returns its energy. A slack of round-off size
-/// lets the last steps near the minimum through.
-fn line_search(
-    problem: &NewtonProblem,
-    gradient: &[Vector3<f64>],
-    direction: &[f64],
-    e0: f64,
-    x: &mut [Vector3<f64>],
-    rotations: &mut [Matrix3<f64>],
-) -> f64 {
-    let NewtonProblem {
-        energy,
-        pattern,
-        free,
-        ..
-    } = *problem;
-    let step = |v: usize| {
-        let b = pattern
-            .vertex_block(v)
-            .expect("free vertices are not fixed");
-        Vector3::new(direction[3 * b], direction[3 * b + 1], direction[3 * b + 2])
-    };
-    let slope: f64 = free.iter().map(|&v| gradient[v].dot(&step(v))).sum();
-    let origin: Vec<Vector3<f64>> = free.iter().map(|&v| x[v]).collect();
-    let mut trial_rotations = rotations.to_vec();
-    let mut alpha = 1.0;
-    for _ in 0..MAX_HALVINGS {
-        for (&v, o) in free.iter().zip(&origin) {
-            x[v] = o + step(v) * alpha;
+/// x + s over the free vertices with its rotations and energy, not yet accepted.
+struct Trial<'a> {
+    free: &'a [usize],
+    x: Vec<Vector3<f64>>,
+    rotations: Vec<Matrix3<f64>>,
+    energy: f64,
+}
+
+impl<'a> Trial<'a> {
+    /// Evaluates the state `x` moved by `step` (DOF order) on the free vertices.
+    fn new(
+        problem: &NewtonProblem<'a>,
+        x: &[Vector3<f64>],
+        rotations: &[Matrix3<f64>],
+        step: &[f64],
+    ) -> Self {
+        let mut moved = x.to_vec();
+        for &v in problem.free {
+            let b = problem
+                .pattern
+                .vertex_block(v)
+                .expect("free vertices are not fixed");
+            moved[v] += Vector3::new(step[3 * b], step[3 * b + 1], step[3 * b + 2]);
         }
-        trial_rotations.copy_from_slice(rotations);
-        energy.update_rotations(x, &mut trial_rotations);
-        let e = problem.value(x, &trial_rotations);
-        if e <= e0 + ARMIJO * alpha * slope + 1e-13 * e0.abs() {
-            rotations.copy_from_slice(&trial_rotations);
-            return e;
+        let mut moved_rotations = rotations.to_vec();
+        problem
+            .energy
+            .update_rotations(&moved, &mut moved_rotations);
+        let energy = problem.value(&moved, &moved_rotations);
+        Self {
+            free: problem.free,
+            x: moved,
+            rotations: moved_rotations,
+            energy,
         }
-        alpha *= 0.5;
     }
-    // No decrease found: stay put (the caller sees the residual unchanged and stops at the cap).
-    for (&v, o) in free.iter().zip(&origin) {
-        x[v] = *o;
+
+    /// Moves `x` and `rotations` to the trial point; returns its energy (J).
+    fn accept(self, x: &mut [Vector3<f64>], rotations: &mut [Matrix3<f64>]) -> f64 {
+        for &v in self.free {
+            x[v] = self.x[v];
+        }
+        rotations.copy_from_slice(&self.rotations);
+        self.energy
     }
-    energy.update_rotations(x, rotations);
-    e0
 }

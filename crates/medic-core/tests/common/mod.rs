@@ -53,3 +53,12 @@ pub fn top_face_near(mesh: &TetMesh, x: f64, y: f64) -> usize {
         })
         .unwrap()
 }
+
+/// Every vertex squashed to a third of its height: edges compressed threefold, the exact
+/// Hessian indefinite.
+pub fn squashed(mesh: &TetMesh) -> Vec<Vector3<f64>> {
+    mesh.vertices()
+        .iter()
+        .map(|v| Vector3::new(v.x, v.y, v.z / 3.0))
+        .collect()
+}
