@@ -5,7 +5,6 @@ mod common;
 use common::{box_scene, centroid, simulator, squashed, top_face_near};
 use medic_core::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
 use medic_core::dynamics::{Method, Simulator, SolverError, JACOBIAN_TOLERANCE};
-use medic_core::mesh::TetMesh;
 use nalgebra::{Matrix3, Vector3};
 
 fn relative_frobenius(a: &[Matrix3<f64>], b: &[Matrix3<f64>]) -> f64 {
