@@ -14,6 +14,7 @@ pub mod dynamics;
 mod error;
 pub mod exposure;
 pub mod mesh;
+mod parallel;
 pub mod raycast;
 pub mod registration;
 

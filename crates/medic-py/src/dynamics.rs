@@ -506,7 +506,8 @@ impl PySimulator {
     /// The Hessian (N/m) at `x` with the conditions for `p` imposed, over the DOFs of the
     /// non-fixed vertices (3 per vertex, in vertex order; coupled rows/columns identity), as the
     /// lower triangle in compressed columns: `(data, indices, indptr, n)`. `curvature` is
-    /// "exact" or "projected" (per-element PSD projection, Newton's search direction).
+    /// "exact" or "projected" (per-element PSD projection: Newton's preconditioner where the
+    /// exact one is not positive definite).
     #[pyo3(signature = (x, p, *, curvature = "exact"))]
     fn hessian<'py>(
         &self,

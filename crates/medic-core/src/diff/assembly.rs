@@ -26,7 +26,8 @@ const ROWS_PER_TASK: usize = 512;
 pub enum Curvature {
     /// The exact Hessian (for J_d).
     Exact,
-    /// Each element's Hessian projected onto the PSD cone (for Newton search directions).
+    /// Each element's Hessian projected onto the PSD cone (Newton's preconditioner where the
+    /// exact Hessian is not positive definite; the loop's J_d fall-back).
     Projected,
 }
 

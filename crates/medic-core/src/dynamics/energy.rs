@@ -71,13 +71,35 @@ impl ElasticEnergy {
 
     /// Moves each of `rotations` one polar-iteration step towards polar(A_t(x))
     /// ([`super::polar_rotation_step`]): cheaper than [`ElasticEnergy::update_rotations`] and as
-    /// good where A_t changes little between calls.
-    pub fn step_rotations(&self, x: &[Vector3<f64>], rotations: &mut [Matrix3<f64>]) {
+    /// good where A_t changes little between calls. `rotated` becomes their
+    /// [`ElasticEnergy::rotated_offsets`].
+    pub fn step_rotations(
+        &self,
+        x: &[Vector3<f64>],
+        rotations: &mut [Matrix3<f64>],
+        rotated: &mut [[Vector3<f64>; 4]],
+    ) {
         rotations
             .par_iter_mut()
+            .zip(rotated.par_iter_mut())
             .with_min_len(128)
             .enumerate()
-            .for_each(|(t, r)| *r = self.shape.rotation_step(x, t, r));
+            .for_each(|(t, (r, offsets))| {
+                *r = self.shape.rotation_step(x, t, r);
+                *offsets = self.shape.rotated_offsets(t, r);
+            });
+    }
+
+    /// R_t q_{t,i} per tet (m): the rotated rest offsets that [`ElasticEnergy::vertex_step`]
+    /// subtracts while the rotations are held (each used once per sweep, but read as 4 vectors
+    /// rather than a rotation and 4 offsets).
+    pub fn rotated_offsets(&self, rotations: &[Matrix3<f64>]) -> Vec<[Vector3<f64>; 4]> {
+        rotations
+            .par_iter()
+            .with_min_len(128)
+            .enumerate()
+            .map(|(t, r)| self.shape.rotated_offsets(t, r))
+            .collect()
     }
 
     /// E(x) (J), with `rotations` = polar(A_t(x)).
@@ -101,24 +123,25 @@ impl ElasticEnergy {
         rotations: &[Matrix3<f64>],
         v: usize,
     ) -> Vector3<f64> {
-        let mut g = self.shape_gradient(x, rotations, v);
+        let mut g = self.shape_gradient(v, |t, local| {
+            self.shape.gradient(x, t, &rotations[t], local)
+        });
         for &(e, sign) in self.adjacency.edges(v) {
             g += self.distance.gradient(x, e) * sign;
         }
         g
     }
 
-    /// The shape-matching part of ∂E/∂x_v (N).
+    /// The shape-matching part of ∂E/∂x_v (N): Σ over v's tets of `term(t, local)`.
     fn shape_gradient(
         &self,
-        x: &[Vector3<f64>],
-        rotations: &[Matrix3<f64>],
         v: usize,
+        term: impl Fn(usize, usize) -> Vector3<f64>,
     ) -> Vector3<f64> {
         self.adjacency
             .tets(v)
             .iter()
-            .map(|&(t, local)| self.shape.gradient(x, t, &rotations[t], local))
+            .map(|&(t, local)| term(t, local))
             .sum()
     }
 
@@ -132,15 +155,18 @@ impl ElasticEnergy {
 
     /// The block Gauss–Seidel step of vertex v, −B⁻¹ ∂E/∂x_v with B the positive definite
     /// 3×3 block of [`DistanceConstraints::hessian_block`] (projected) and
-    /// [`ShapeMatchingConstraints::vertex_block`], and the gradient ∂E/∂x_v (N) it came from.
+    /// [`ShapeMatchingConstraints::vertex_block`], and the gradient ∂E/∂x_v (N) it came from,
+    /// with the rotations held as their `rotated` offsets ([`ElasticEnergy::rotated_offsets`]).
     pub fn vertex_step(
         &self,
         x: &[Vector3<f64>],
-        rotations: &[Matrix3<f64>],
+        rotated: &[[Vector3<f64>; 4]],
         v: usize,
     ) -> (Vector3<f64>, Vector3<f64>) {
         let mut block = Matrix3::identity() * self.shape_block[v];
-        let mut g = self.shape_gradient(x, rotations, v);
+        let mut g = self.shape_gradient(v, |t, local| {
+            self.shape.gradient_with(x, t, &rotated[t][local], local)
+        });
         for &(e, sign) in self.adjacency.edges(v) {
             let (edge_gradient, edge_block) = self.distance.gradient_and_block(x, e, true);
             g += edge_gradient * sign;

@@ -3,9 +3,10 @@
 //! Steihaug–Toint CG preconditioned with the last factorization (of the exact Hessian where it
 //! is positive definite, else of the per-element PSD-projected one). Where the exact Hessian is
 //! positive definite and the region large, the step is the Newton step (quadratic
-//! convergence); where it is indefinite, CG follows the negative curvature to the boundary and
-//! the region grows while the model predicts well — a projected-Newton line search instead
-//! crept along such directions (≈4e-8 J per step, DESIGN.md §3).
+//! convergence); where it is indefinite, CG stops at non-positive curvature (or follows it to
+//! the boundary from the first direction) and the region adapts to how well the model predicts
+//! the energy — a projected-Newton line search instead crept along such directions (≈4e-8 J per
+//! step, DESIGN.md §3).
 use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector3};

@@ -6,7 +6,8 @@ use super::SolverError;
 pub enum Method {
     /// Quasi-static XPBD as vertex-block Gauss–Seidel over graph colours (module `xpbd`).
     Xpbd,
-    /// Newton with PSD-projected element Hessians and line search (module `newton`).
+    /// Trust-region Newton on the exact Hessian, preconditioned by the last factorization
+    /// (exact, else PSD-projected per element; module `newton`).
     Newton,
 }
 

@@ -47,7 +47,7 @@ fn regular(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Result<Matrix3<f64>, Matri
     if scale == 0.0 {
         return Err(*guess);
     }
-    let a = a / scale;
+    let a = a * scale.recip();
     if a.determinant() <= NEAR_SINGULAR {
         return Err(svd_rotation(&a));
     }
@@ -77,17 +77,28 @@ fn manifold_step(a: &Matrix3<f64>, r: &Matrix3<f64>) -> Option<(Matrix3<f64>, f6
         m[(0, 2)] - m[(2, 0)],
         m[(1, 0)] - m[(0, 1)],
     );
-    if u.norm() <= 1e-15 {
+    if u.norm_squared() <= 1e-30 {
         return Some((*r, 0.0));
     }
-    let s = (m + m.transpose()) * 0.5;
-    let g = Matrix3::identity() * s.trace() - s;
-    // Positive definite by its leading minors (Sylvester), then the 3×3 inverse in closed form.
-    let minor = g[(0, 0)] * g[(1, 1)] - g[(0, 1)] * g[(1, 0)];
-    if !(g[(0, 0)] > 0.0 && minor > 0.0 && g.determinant() > 0.0) {
+    // G = tr(S) I − S, S = sym(M): symmetric, so six entries.
+    let trace = m[(0, 0)] + m[(1, 1)] + m[(2, 2)];
+    let (g00, g11, g22) = (trace - m[(0, 0)], trace - m[(1, 1)], trace - m[(2, 2)]);
+    let g01 = -0.5 * (m[(0, 1)] + m[(1, 0)]);
+    let g02 = -0.5 * (m[(0, 2)] + m[(2, 0)]);
+    let g12 = -0.5 * (m[(1, 2)] + m[(2, 1)]);
+    // Positive definite by its leading minors (Sylvester); G⁻¹ = adj(G) / det G.
+    let c00 = g11 * g22 - g12 * g12;
+    let c01 = g02 * g12 - g01 * g22;
+    let c02 = g01 * g12 - g02 * g11;
+    let minor = g00 * g11 - g01 * g01;
+    let determinant = g00 * c00 + g01 * c01 + g02 * c02;
+    if !(g00 > 0.0 && minor > 0.0 && determinant > 0.0) {
         return None;
     }
-    let omega = g.try_inverse()? * u;
+    let c11 = g00 * g22 - g02 * g02;
+    let c12 = g01 * g02 - g00 * g12;
+    let adjugate = Matrix3::new(c00, c01, c02, c01, c11, c12, c02, c12, minor);
+    let omega = adjugate * u * determinant.recip();
     Some((r * cayley(&omega), omega.norm()))
 }
 
@@ -100,10 +111,10 @@ fn reorthogonalised(r: &Matrix3<f64>) -> Matrix3<f64> {
 /// The Cayley map (I − [ω/2]×)⁻¹ (I + [ω/2]×): a rotation equal to exp([ω]×) to second order.
 fn cayley(omega: &Vector3<f64>) -> Matrix3<f64> {
     let h = omega * 0.5;
-    let k = h.cross_matrix();
     let hh = h.norm_squared();
-    // (I − K)⁻¹ (I + K) = I + 2 (K + K²) / (1 + |h|²) for K = [h]×.
-    Matrix3::identity() + (k + k * k) * (2.0 / (1.0 + hh))
+    // (I − K)⁻¹ (I + K) = I + 2 (K + K²) / (1 + |h|²) for K = [h]×, K² = h hᵀ − |h|² I.
+    let c = 2.0 / (1.0 + hh);
+    Matrix3::identity() * (1.0 - c * hh) + (h.cross_matrix() + h * h.transpose()) * c
 }
 
 /// Higham's scaled Newton iteration for the orthogonal polar factor of `a` (det a > 0).

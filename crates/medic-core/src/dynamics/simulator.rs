@@ -16,6 +16,7 @@ use crate::diff::{
     LinearSolveReport, ReusingSolver,
 };
 use crate::mesh::TetMesh;
+use crate::parallel::on_worker;
 use crate::registration::{
     chamfer_attachments, CloudIndex, PointCloudObservation, RegistrationReport,
 };
@@ -214,6 +215,14 @@ impl Simulator {
         x_prev: &[Vector3<f64>],
         p: &Vector3<f64>,
     ) -> Result<Vec<Vector3<f64>>, SolverError> {
+        on_worker(|| self.solve_on_worker(x_prev, p))
+    }
+
+    fn solve_on_worker(
+        &mut self,
+        x_prev: &[Vector3<f64>],
+        p: &Vector3<f64>,
+    ) -> Result<Vec<Vector3<f64>>, SolverError> {
         let mut x = self.start(x_prev, p)?;
         let report = match self.params.method {
             Method::Xpbd => xpbd::solve(
@@ -242,6 +251,15 @@ impl Simulator {
     /// [`SolverError::InvalidParameter`] unless the method is Newton; the errors of
     /// [`Simulator::solve`]; `RegistrationError::InvalidMask` for a mask of the wrong length.
     pub fn solve_observed(
+        &mut self,
+        x_prev: &[Vector3<f64>],
+        p: &Vector3<f64>,
+        observation: &PointCloudObservation,
+    ) -> Result<Vec<Vector3<f64>>, CoreError> {
+        on_worker(|| self.solve_observed_on_worker(x_prev, p, observation))
+    }
+
+    fn solve_observed_on_worker(
         &mut self,
         x_prev: &[Vector3<f64>],
         p: &Vector3<f64>,
@@ -389,6 +407,15 @@ impl Simulator {
     /// # Errors
     /// As [`Simulator::jacobian`].
     pub fn jacobian_with(
+        &mut self,
+        x: &[Vector3<f64>],
+        p: &Vector3<f64>,
+        curvature: Curvature,
+    ) -> Result<Vec<Matrix3<f64>>, SolverError> {
+        on_worker(|| self.jacobian_on_worker(x, p, curvature))
+    }
+
+    fn jacobian_on_worker(
         &mut self,
         x: &[Vector3<f64>],
         p: &Vector3<f64>,
