@@ -33,15 +33,21 @@ pub fn polar_rotation(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
 /// step is not defined (G not positive definite, nearly singular or inverted `a`).
 pub fn polar_rotation_step(a: &Matrix3<f64>, rotation: &Matrix3<f64>) -> Matrix3<f64> {
     // No re-orthogonalisation: the drift of one product is at rounding, and every solve
-    // starts from `polar_rotation`, which removes it.
-    match regular(a, rotation) {
-        Ok(a) => manifold_step(&a, rotation).map_or_else(|| polar_rotation(&a, rotation), |s| s.0),
-        Err(rotation) => rotation,
+    // starts from `polar_rotation`, which removes it. The step is scale-invariant, so `a` is
+    // not normalised; the test det(a / ‖a‖) > NEAR_SINGULAR is made on squares.
+    let scale_squared = a.norm_squared();
+    let determinant = a.determinant();
+    if determinant > 0.0 && determinant.powi(2) > NEAR_SINGULAR.powi(2) * scale_squared.powi(3) {
+        if let Some((step, _)) = manifold_step(a, rotation, scale_squared) {
+            return step;
+        }
     }
+    polar_rotation(a, rotation)
 }
 
 /// `a / ‖a‖_F` when the iterations apply; otherwise the answer itself: `guess` for a zero `a`,
 /// the SVD's rotation for a nearly singular or inverted one.
+#[inline]
 fn regular(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Result<Matrix3<f64>, Matrix3<f64>> {
     let scale = a.norm();
     if scale == 0.0 {
@@ -58,7 +64,7 @@ fn regular(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Result<Matrix3<f64>, Matri
 fn manifold_newton(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Option<Matrix3<f64>> {
     let mut r = *guess;
     for _ in 0..MAX_MANIFOLD_STEPS {
-        let (next, step) = manifold_step(a, &r)?;
+        let (next, step) = manifold_step(a, &r, 1.0)?;
         r = next;
         if step <= FINAL_STEP {
             // Quadratic convergence: what is left after this step is O(|ω|²), below rounding.
@@ -69,15 +75,20 @@ fn manifold_newton(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Option<Matrix3<f64
 }
 
 /// R · cay(ω) with ω = G⁻¹ axial(M − Mᵀ), M = Rᵀ A, and |ω| (rad); `None` when G is not
-/// positive definite.
-fn manifold_step(a: &Matrix3<f64>, r: &Matrix3<f64>) -> Option<(Matrix3<f64>, f64)> {
+/// positive definite. `scale_squared` = ‖A‖²_F (1 for a normalised A).
+#[inline]
+fn manifold_step(
+    a: &Matrix3<f64>,
+    r: &Matrix3<f64>,
+    scale_squared: f64,
+) -> Option<(Matrix3<f64>, f64)> {
     let m = r.transpose() * a;
     let u = Vector3::new(
         m[(2, 1)] - m[(1, 2)],
         m[(0, 2)] - m[(2, 0)],
         m[(1, 0)] - m[(0, 1)],
     );
-    if u.norm_squared() <= 1e-30 {
+    if u.norm_squared() <= 1e-30 * scale_squared {
         return Some((*r, 0.0));
     }
     // G = tr(S) I − S, S = sym(M): symmetric, so six entries.
@@ -109,6 +120,7 @@ fn reorthogonalised(r: &Matrix3<f64>) -> Matrix3<f64> {
 }
 
 /// The Cayley map (I − [ω/2]×)⁻¹ (I + [ω/2]×): a rotation equal to exp([ω]×) to second order.
+#[inline]
 fn cayley(omega: &Vector3<f64>) -> Matrix3<f64> {
     let h = omega * 0.5;
     let hh = h.norm_squared();

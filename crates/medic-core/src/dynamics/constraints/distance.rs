@@ -68,6 +68,7 @@ impl DistanceConstraints {
 
     /// The edge's unit direction and length (m) at `x`; a collapsed edge keeps its rest
     /// direction.
+    #[inline]
     fn direction(&self, x: &[Vector3<f64>], e: usize) -> (Vector3<f64>, f64) {
         let [i, j] = self.edges[e];
         let d = x[i] - x[j];
@@ -94,6 +95,7 @@ impl DistanceConstraints {
     }
 
     /// [`DistanceConstraints::gradient`] and [`DistanceConstraints::hessian_block`] together.
+    #[inline]
     pub fn gradient_and_block(
         &self,
         x: &[Vector3<f64>],
@@ -107,10 +109,12 @@ impl DistanceConstraints {
         )
     }
 
+    #[inline]
     fn gradient_along(&self, e: usize, n: &Vector3<f64>, length: f64) -> Vector3<f64> {
         n * (self.stiffness[e] * (length - self.rest_length[e]))
     }
 
+    #[inline]
     fn block_along(
         &self,
         e: usize,

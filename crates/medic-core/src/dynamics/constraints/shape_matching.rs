@@ -66,13 +66,12 @@ impl ShapeMatchingConstraints {
         polar_rotation_step(&self.deformation(x, t), rotation)
     }
 
-    /// A_t = Σ_i (x_i − c_t) q_iᵀ (m²).
+    /// A_t = Σ_i (x_i − c_t) q_iᵀ = Σ_i x_i q_iᵀ (m²; Σ_i q_i = 0).
+    #[inline]
     fn deformation(&self, x: &[Vector3<f64>], t: usize) -> Matrix3<f64> {
-        let tet = &self.tets[t];
-        let centroid = centroid(x, tet);
         let mut a = Matrix3::zeros();
-        for (v, q) in tet.iter().zip(&self.rest_offsets[t]) {
-            a += (x[*v] - centroid) * q.transpose();
+        for (v, q) in self.tets[t].iter().zip(&self.rest_offsets[t]) {
+            a += x[*v] * q.transpose();
         }
         a
     }
@@ -113,6 +112,7 @@ impl ShapeMatchingConstraints {
 
     /// [`ShapeMatchingConstraints::gradient`] from the rotated rest offset R_t q_{t,i} (m),
     /// e.g. one of [`ShapeMatchingConstraints::rotated_offsets`] kept while R_t is held.
+    #[inline]
     pub fn gradient_with(
         &self,
         x: &[Vector3<f64>],
@@ -204,6 +204,7 @@ fn projected_curvature(g: &Matrix3<f64>, q: &[Vector3<f64>; 4]) -> Matrix3<f64> 
         * inv_sqrt
 }
 
+#[inline]
 fn centroid(x: &[Vector3<f64>], tet: &[usize; 4]) -> Vector3<f64> {
     (x[tet[0]] + x[tet[1]] + x[tet[2]] + x[tet[3]]) / 4.0
 }
