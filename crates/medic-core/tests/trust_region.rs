@@ -3,9 +3,12 @@
 //! exact Hessian is indefinite converging to the known minimum.
 mod common;
 
+use std::sync::Arc;
+
 use common::{box_scene, centroid, simulator, squashed, top_face_near};
 use medic_core::diff::{steihaug, Curvature, Factorization, HessianMatrix, HessianPattern};
-use medic_core::dynamics::Method;
+use medic_core::dynamics::{Method, Simulator};
+use medic_core::mesh::TetMesh;
 use nalgebra::Vector3;
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -45,17 +48,24 @@ fn negative_curvature_direction(pattern: &HessianPattern, matrix: &HessianMatrix
     panic!("CG met no negative curvature");
 }
 
+/// The test box coupled at a top face near its centre, and that face's rest centroid (m).
+fn coupled_box() -> (Arc<TetMesh>, Simulator, Vector3<f64>) {
+    let (mesh, fixed) = box_scene();
+    let mut sim = simulator(&mesh, &fixed, Method::Newton);
+    let face = top_face_near(&mesh, 0.015, 0.015);
+    sim.couple(mesh.vertices(), face, None).unwrap();
+    let p = centroid(&mesh, face);
+    (mesh, sim, p)
+}
+
 fn relative(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs()
 }
 
 #[test]
 fn interior_step_is_the_newton_step_and_bounded_steps_end_on_the_boundary() {
-    let (mesh, fixed) = box_scene();
-    let mut sim = simulator(&mesh, &fixed, Method::Newton);
-    let face = top_face_near(&mesh, 0.015, 0.015);
-    sim.couple(mesh.vertices(), face, None).unwrap();
-    let p = centroid(&mesh, face) + Vector3::new(0.0, 0.0, -0.003);
+    let (mesh, mut sim, rest_p) = coupled_box();
+    let p = rest_p + Vector3::new(0.0, 0.0, -0.003);
     let pushed = sim.solve(mesh.vertices(), &p).unwrap();
     let (pattern, at_rest) = sim.hessian(mesh.vertices(), &p, Curvature::Exact).unwrap();
     let (_, matrix) = sim.hessian(&pushed, &p, Curvature::Exact).unwrap();
@@ -96,11 +106,7 @@ fn interior_step_is_the_newton_step_and_bounded_steps_end_on_the_boundary() {
 
 #[test]
 fn negative_curvature_is_detected_and_the_step_still_decreases_the_model() {
-    let (mesh, fixed) = box_scene();
-    let mut sim = simulator(&mesh, &fixed, Method::Newton);
-    let face = top_face_near(&mesh, 0.015, 0.015);
-    sim.couple(mesh.vertices(), face, None).unwrap();
-    let p = centroid(&mesh, face);
+    let (mesh, sim, p) = coupled_box();
     let x = squashed(&mesh);
     let (pattern, exact) = sim.hessian(&x, &p, Curvature::Exact).unwrap();
     let (_, projected) = sim.hessian(&x, &p, Curvature::Projected).unwrap();
@@ -127,11 +133,7 @@ fn negative_curvature_is_detected_and_the_step_still_decreases_the_model() {
 
 #[test]
 fn newton_from_an_indefinite_start_reaches_the_rest_state() {
-    let (mesh, fixed) = box_scene();
-    let mut sim = simulator(&mesh, &fixed, Method::Newton);
-    let face = top_face_near(&mesh, 0.015, 0.015);
-    sim.couple(mesh.vertices(), face, None).unwrap();
-    let p = centroid(&mesh, face);
+    let (mesh, mut sim, p) = coupled_box();
     // With the bottom fixed and the coupled face at rest, the rest state is the minimum (E = 0).
     let x = sim.solve(&squashed(&mesh), &p).unwrap();
     let report = sim.last_report().unwrap();
@@ -150,11 +152,7 @@ fn newton_from_an_indefinite_start_reaches_the_rest_state() {
 
 #[test]
 fn negative_curvature_at_the_first_direction_goes_to_the_chosen_boundary() {
-    let (mesh, fixed) = box_scene();
-    let mut sim = simulator(&mesh, &fixed, Method::Newton);
-    let face = top_face_near(&mesh, 0.015, 0.015);
-    sim.couple(mesh.vertices(), face, None).unwrap();
-    let p = centroid(&mesh, face);
+    let (mesh, sim, p) = coupled_box();
     let x = squashed(&mesh);
     let (pattern, exact) = sim.hessian(&x, &p, Curvature::Exact).unwrap();
     let (_, projected) = sim.hessian(&x, &p, Curvature::Projected).unwrap();
