@@ -129,7 +129,8 @@ pub(super) fn solve(
             radius = step.radius;
             let trial = Trial::new(problem, x, rotations, &step.step);
             let slack = ENERGY_SLACK * energy_now.abs();
-            let ratio = (energy_now - trial.energy + slack) / step.predicted_decrease.max(slack);
+            let predicted = step.predicted_decrease.max(slack).max(f64::MIN_POSITIVE);
+            let ratio = (energy_now - trial.energy + slack) / predicted;
             if ratio < SHRINK {
                 radius = SHRINK * step.norm;
             } else if ratio > EXPAND && step.on_boundary {
