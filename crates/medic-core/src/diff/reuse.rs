@@ -120,7 +120,8 @@ impl ReusingSolver {
     /// Hessian `matrix` within M-norm radius `radius` ([`steihaug`]), preconditioned by the
     /// stored factorization while it serves (a usable step within the policy's iterations). A
     /// fresh preconditioner is the Cholesky of `matrix` or, where that is not positive
-    /// definite, of `positive_definite()` (the PSD-projected Hessian).
+    /// definite, of `positive_definite()` (the PSD-projected Hessian); its step is returned
+    /// wherever CG stopped (every CG iterate lowers the model).
     ///
     /// # Errors
     /// [`SolverError::NotPositiveDefinite`] when neither matrix can be factored.

@@ -21,10 +21,15 @@ const FINAL_STEP: f64 = 1e-8;
 /// and inverted or nearly singular A to the SVD with the sign of the smallest singular
 /// direction flipped.
 pub fn polar_rotation(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
-    match regular(a, guess) {
-        Ok(a) => manifold_newton(&a, guess).unwrap_or_else(|| higham(&a)),
-        Err(rotation) => rotation,
+    let scale_squared = a.norm_squared();
+    if scale_squared == 0.0 {
+        return *guess;
     }
+    if !regular(a, scale_squared) {
+        return svd_rotation(a);
+    }
+    let a = a * scale_squared.sqrt().recip();
+    manifold_newton(&a, guess).unwrap_or_else(|| higham(&a))
 }
 
 /// One manifold Newton step of [`polar_rotation`] from `rotation` towards polar(`a`): the error
@@ -34,10 +39,9 @@ pub fn polar_rotation(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Matrix3<f64> {
 pub fn polar_rotation_step(a: &Matrix3<f64>, rotation: &Matrix3<f64>) -> Matrix3<f64> {
     // No re-orthogonalisation: the drift of one product is at rounding, and every solve
     // starts from `polar_rotation`, which removes it. The step is scale-invariant, so `a` is
-    // not normalised; the test det(a / ‖a‖) > NEAR_SINGULAR is made on squares.
+    // not normalised.
     let scale_squared = a.norm_squared();
-    let determinant = a.determinant();
-    if determinant > 0.0 && determinant.powi(2) > NEAR_SINGULAR.powi(2) * scale_squared.powi(3) {
+    if regular(a, scale_squared) {
         if let Some((step, _)) = manifold_step(a, rotation, scale_squared) {
             return step;
         }
@@ -45,19 +49,13 @@ pub fn polar_rotation_step(a: &Matrix3<f64>, rotation: &Matrix3<f64>) -> Matrix3
     polar_rotation(a, rotation)
 }
 
-/// `a / ‖a‖_F` when the iterations apply; otherwise the answer itself: `guess` for a zero `a`,
-/// the SVD's rotation for a nearly singular or inverted one.
+/// Whether the iterations apply to `a` (‖a‖²_F = `scale_squared`): det(a / ‖a‖_F) >
+/// NEAR_SINGULAR, tested on squares so that `a` need not be normalised (not for zero, nearly
+/// singular or inverted `a`).
 #[inline]
-fn regular(a: &Matrix3<f64>, guess: &Matrix3<f64>) -> Result<Matrix3<f64>, Matrix3<f64>> {
-    let scale = a.norm();
-    if scale == 0.0 {
-        return Err(*guess);
-    }
-    let a = a * scale.recip();
-    if a.determinant() <= NEAR_SINGULAR {
-        return Err(svd_rotation(&a));
-    }
-    Ok(a)
+fn regular(a: &Matrix3<f64>, scale_squared: f64) -> bool {
+    let determinant = a.determinant();
+    determinant > 0.0 && determinant.powi(2) > NEAR_SINGULAR.powi(2) * scale_squared.powi(3)
 }
 
 /// Newton on SO(3) from `guess`; `None` when G loses definiteness or it does not settle.
