@@ -61,6 +61,12 @@ impl ReusingSolver {
         self.factor = None;
     }
 
+    /// Makes the next solve factor afresh, for a matrix known to have changed more than a
+    /// stale factor preconditions well; the stored factor stays as a fallback for nothing.
+    pub fn refactor_next(&mut self) {
+        self.refactor_next = true;
+    }
+
     /// Overwrites the k columns of `rhs` (n × k, column-major) with the solutions of
     /// `matrix` · X = rhs, each to relative residual `tolerance` when CG is used (a fresh
     /// factorization solves to round-off). `guess` (same layout) starts CG near the answer,

@@ -15,8 +15,13 @@ use super::constraints::Attachments;
 use super::{ElasticEnergy, Method, SolveReport, SolverError, SolverParams};
 use crate::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
 
-/// Relative accuracy of each Newton system (inexact Newton forcing term).
+/// Relative accuracy of each Newton system (inexact Newton forcing term) far from the
+/// tolerance; see [`forcing`].
 const FORCING: f64 = 1e-4;
+/// The loosest relative accuracy of a Newton system.
+const MAX_FORCING: f64 = 0.1;
+/// How far below the residual tolerance the linear part of the next residual is aimed.
+const FORCING_MARGIN: f64 = 0.1;
 /// A step is accepted when the actual decrease is at least this fraction of the predicted one.
 const ACCEPT: f64 = 1e-4;
 /// Below this ratio of actual to predicted decrease the radius shrinks to a quarter of the
@@ -123,7 +128,7 @@ pub(super) fn solve(
                 || assemble(x, rotations, Curvature::Projected),
                 &gradient_dofs,
                 radius,
-                FORCING,
+                forcing(residual, params.tolerance),
             )?;
             report.linear_iterations += step.iterations;
             radius = step.radius;
@@ -154,6 +159,17 @@ pub(super) fn solve(
     }
     report.converged = residual <= params.tolerance;
     Ok(report)
+}
+
+/// The forcing term η of a Newton system at dimensionless residual `residual`: after the step
+/// the linear part of the residual is about η · residual, and the step's quadratic remainder
+/// is far smaller near the solution, so η need only bring it `FORCING_MARGIN` below the
+/// tolerance — never tighter than `FORCING` (a step far from the tolerance, whose remainder
+/// dominates anyway) nor looser than `MAX_FORCING` (an inexact-Newton choice in the spirit of
+/// Eisenstat & Walker, SIAM J. Sci. Comput. 17(1), 1996). A step from a stale
+/// preconditioner then stops a few CG iterations earlier on the last Newton iteration.
+fn forcing(residual: f64, tolerance: f64) -> f64 {
+    (FORCING_MARGIN * tolerance / residual).clamp(FORCING, MAX_FORCING)
 }
 
 /// x + s over the free vertices with its rotations and energy, not yet accepted.

@@ -291,6 +291,9 @@ impl Simulator {
             registration.cloud_to_model = counts.cloud_to_model;
             self.energy.update_rotations(&x, &mut self.rotations);
             let before = self.energy.value(&x, &self.rotations) + terms.energy(&x);
+            // New correspondences: the last factor preconditions their matrix poorly (17–21
+            // CG iterations in the loop against one after a fresh factorization).
+            self.linear.registered.refactor_next();
             last = Some(self.newton(&mut x, Some(&terms))?);
             let after = self.energy.value(&x, &self.rotations) + terms.energy(&x);
             registration.total_energy.extend([before, after]);
