@@ -262,3 +262,36 @@ fn non_positive_curvature_in_cg_is_reported_without_a_factorization() {
     );
     assert_eq!(reusing.factorizations(), 1);
 }
+
+#[test]
+fn slow_reuse_doubles_the_run_of_fresh_factorizations() {
+    let (mesh, fixed) = box_scene();
+    let mut sim = simulator(&mesh, &fixed, Method::Newton);
+    let face = top_face_near(&mesh, 0.015, 0.015);
+    sim.couple(mesh.vertices(), face, None).unwrap();
+    let p = centroid(&mesh, face);
+    let pushed = sim
+        .solve(mesh.vertices(), &(p - Vector3::new(0.0, 0.0, 2e-3)))
+        .unwrap();
+    let (pattern, at_rest) = sim.hessian(mesh.vertices(), &p, Curvature::Exact).unwrap();
+    let (_, deformed) = sim.hessian(&pushed, &p, Curvature::Exact).unwrap();
+    // Every stale solve counts as slow (it needs at least one CG iteration); the matrices
+    // alternate so that the stored factor is always of the other one.
+    let mut solver = ReusingSolver::default();
+    solver.policy.refactor_after = 0;
+    let fresh: Vec<bool> = (0..12)
+        .map(|k| {
+            let matrix = if k % 2 == 0 { &at_rest } else { &deformed };
+            let mut rhs = vec![1.0; pattern.n_dofs()];
+            solver
+                .solve(pattern, matrix, &mut rhs, None, 1e-8)
+                .unwrap()
+                .factorized
+        })
+        .collect();
+    // Fresh (nothing stored), stale, then fresh runs of 1, 2 and 4 between stale tries.
+    let expected = [
+        true, false, true, false, true, true, false, true, true, true, true, false,
+    ];
+    assert_eq!(fresh, expected);
+}

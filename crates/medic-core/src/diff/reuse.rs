@@ -1,6 +1,9 @@
 //! Solving with an assembled Hessian while reusing the last factorization (DESIGN.md §3
 //! "Cost"): preconditioned CG with the stale factor first, a fresh factorization when CG fails
-//! or, for the next solve, when it needed more than a set number of iterations. A direction of
+//! or, for the next solves, when it needed more than a set number of iterations — one fresh
+//! factorization after the first slow reuse, twice as many after each further one in a row
+//! (up to [`MAX_FRESH_RUN`]), so a sequence of matrices that the previous factor never serves
+//! (the loop's J_d at successive registered states) stops paying for the failed reuse. A direction of
 //! non-positive curvature met by CG proves the matrix is not positive definite: that is
 //! reported at once, without the factorization that would fail. Newton's trust-region steps
 //! reuse the factorization the same way as their preconditioner.
@@ -9,12 +12,15 @@ use std::time::Instant;
 use super::{pcg, steihaug, Factorization, HessianMatrix, HessianPattern, TrustRegionStep};
 use crate::dynamics::SolverError;
 
+/// The most solves in a row that factor afresh without trying the stale factor.
+pub const MAX_FRESH_RUN: usize = 16;
+
 /// When to trust the stale factorization.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ReusePolicy {
     /// CG iterations allowed before giving up on the stale factor and refactoring.
     pub max_iterations: usize,
-    /// A solve that needed more CG iterations than this refactors on the next call.
+    /// A solve that needed more CG iterations than this refactors on the next call(s).
     pub refactor_after: usize,
 }
 
@@ -41,13 +47,28 @@ pub struct LinearSolveReport {
 }
 
 /// Holds the last factorization between solves.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct ReusingSolver {
     factor: Option<Factorization>,
-    refactor_next: bool,
+    /// Solves still to factor afresh before the stale factor is tried again.
+    fresh_run: usize,
+    /// The length of the next fresh run after a slow reuse (doubles while reuse stays slow).
+    next_fresh_run: usize,
     factorizations: usize,
     /// The policy.
     pub policy: ReusePolicy,
+}
+
+impl Default for ReusingSolver {
+    fn default() -> Self {
+        Self {
+            factor: None,
+            fresh_run: 0,
+            next_fresh_run: 1,
+            factorizations: 0,
+            policy: ReusePolicy::default(),
+        }
+    }
 }
 
 impl ReusingSolver {
@@ -62,9 +83,29 @@ impl ReusingSolver {
     }
 
     /// Makes the next solve factor afresh, for a matrix known to have changed more than a
-    /// stale factor preconditions well; the stored factor stays as a fallback for nothing.
+    /// stale factor preconditions well.
     pub fn refactor_next(&mut self) {
-        self.refactor_next = true;
+        self.fresh_run = self.fresh_run.max(1);
+    }
+
+    /// The stored factor, unless this solve is to factor afresh.
+    fn stale(&mut self) -> Option<&Factorization> {
+        if self.fresh_run > 0 {
+            self.fresh_run -= 1;
+            return None;
+        }
+        self.factor.as_ref()
+    }
+
+    /// Records how many CG iterations a reuse of the stale factor took (`None`: it failed).
+    fn reused(&mut self, iterations: Option<usize>) {
+        match iterations {
+            Some(n) if n <= self.policy.refactor_after => self.next_fresh_run = 1,
+            _ => {
+                self.fresh_run = self.next_fresh_run;
+                self.next_fresh_run = (2 * self.next_fresh_run).min(MAX_FRESH_RUN);
+            }
+        }
     }
 
     /// Overwrites the k columns of `rhs` (n × k, column-major) with the solutions of
@@ -85,7 +126,8 @@ impl ReusingSolver {
     ) -> Result<LinearSolveReport, SolverError> {
         let start = Instant::now();
         let mut report = LinearSolveReport::default();
-        if let (Some(factor), false) = (&self.factor, self.refactor_next) {
+        let max_iterations = self.policy.max_iterations;
+        if let Some(factor) = self.stale() {
             let mut solution = guess.map_or_else(|| vec![0.0; rhs.len()], <[f64]>::to_vec);
             let outcome = pcg(
                 pattern,
@@ -94,7 +136,7 @@ impl ReusingSolver {
                 rhs,
                 &mut solution,
                 tolerance,
-                self.policy.max_iterations,
+                max_iterations,
             );
             report.cg_iterations = outcome.iterations;
             if outcome.indefinite {
@@ -105,10 +147,11 @@ impl ReusingSolver {
             }
             if outcome.converged {
                 rhs.copy_from_slice(&solution);
-                self.refactor_next = outcome.iterations > self.policy.refactor_after;
+                self.reused(Some(outcome.iterations));
                 report.seconds = start.elapsed().as_secs_f64();
                 return Ok(report);
             }
+            self.reused(None);
         }
         let factor_start = Instant::now();
         self.factorizations += 1;
@@ -116,7 +159,6 @@ impl ReusingSolver {
         report.factorization_seconds = factor_start.elapsed().as_secs_f64();
         factor.solve_in_place(rhs);
         self.factor = Some(factor);
-        self.refactor_next = false;
         report.factorized = true;
         report.seconds = start.elapsed().as_secs_f64();
         Ok(report)
@@ -152,12 +194,13 @@ impl ReusingSolver {
                 max_iterations,
             )
         };
-        if let (Some(factor), false) = (&self.factor, self.refactor_next) {
+        if let Some(factor) = self.stale() {
             let reused = step(factor);
             if reused.is_usable() {
-                self.refactor_next = reused.iterations > self.policy.refactor_after;
+                self.reused(Some(reused.iterations));
                 return Ok(reused);
             }
+            self.reused(None);
         }
         self.factorizations += 1;
         let factor = match Factorization::new(pattern, matrix) {
@@ -169,7 +212,6 @@ impl ReusingSolver {
         };
         let fresh = step(&factor);
         self.factor = Some(factor);
-        self.refactor_next = false;
         Ok(fresh)
     }
 }

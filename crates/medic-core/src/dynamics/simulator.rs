@@ -38,8 +38,13 @@ struct JacobianMemo {
     columns: Vec<f64>,
 }
 
+/// CG iterations a registered Newton step may take on a stale factor before the next step
+/// factors afresh: its single right-hand side makes a CG iteration cheap (≈0.8 ms on the
+/// default model against ≈7 ms for a factorization), unlike J_d's three.
+const REGISTERED_REFACTOR_AFTER: usize = 8;
+
 /// The reusing linear solvers of a [`Simulator`], one per kind of matrix.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 struct LinearSolvers {
     /// Forward Newton steps and J_d from the exact Hessian: at a forward equilibrium the last
     /// Newton step's (projected) Hessian is close to the exact one and freshest.
@@ -49,6 +54,18 @@ struct LinearSolvers {
     registered: ReusingSolver,
     /// J_d from the projected Hessian (the loop's fall-back, DESIGN.md §3).
     projected_jacobian: ReusingSolver,
+}
+
+impl Default for LinearSolvers {
+    fn default() -> Self {
+        let mut registered = ReusingSolver::default();
+        registered.policy.refactor_after = REGISTERED_REFACTOR_AFTER;
+        Self {
+            forward: ReusingSolver::default(),
+            registered,
+            projected_jacobian: ReusingSolver::default(),
+        }
+    }
 }
 
 /// Quasi-static simulator of one tissue mesh.

@@ -176,7 +176,10 @@ impl ShapeMatchingConstraints {
     }
 }
 
-/// Z of [`ShapeMatchingConstraints::hessian`] for the projected Hessian.
+/// Z of [`ShapeMatchingConstraints::hessian`] for the projected Hessian: with G = L Lᵀ
+/// (Cholesky) and C = Σ(|q_i|²I − q_i q_iᵀ), the eigenvalues λ of L⁻¹CL⁻ᵀ (those of
+/// G^{-½}CG^{-½}, docs/decisions.md) above 1 are clamped to 1/λ: Z = L⁻ᵀ W Λ' Wᵀ L⁻¹ — one
+/// 3×3 eigenproblem besides the Cholesky. Zero where G is not positive definite.
 fn projected_curvature(g: &Matrix3<f64>, q: &[Vector3<f64>; 4]) -> Matrix3<f64> {
     let spread: Matrix3<f64> = q.iter().map(|qi| qi * qi.transpose()).sum();
     let c = Matrix3::identity() * spread.trace() - spread;
@@ -185,23 +188,16 @@ fn projected_curvature(g: &Matrix3<f64>, q: &[Vector3<f64>; 4]) -> Matrix3<f64> 
     if (g - c + slack).cholesky().is_some() {
         return g.try_inverse().unwrap_or_else(Matrix3::zeros);
     }
-    let eigen = g.symmetric_eigen();
-    if eigen.eigenvalues.iter().any(|&e| e <= 0.0) {
+    let Some(l_inv) = g.cholesky().and_then(|l| l.l().try_inverse()) else {
         return Matrix3::zeros();
-    }
-    let inv_sqrt = eigen.eigenvectors
-        * Matrix3::from_diagonal(&eigen.eigenvalues.map(|e| 1.0 / e.sqrt()))
-        * eigen.eigenvectors.transpose();
-    let m = inv_sqrt * c * inv_sqrt;
+    };
+    let m = l_inv * c * l_inv.transpose();
     let inner = m.symmetric_eigen();
     let clamp = inner
         .eigenvalues
         .map(|l| if l > 1.0 { 1.0 / l } else { 1.0 });
-    inv_sqrt
-        * inner.eigenvectors
-        * Matrix3::from_diagonal(&clamp)
-        * inner.eigenvectors.transpose()
-        * inv_sqrt
+    let w = l_inv.transpose() * inner.eigenvectors;
+    w * Matrix3::from_diagonal(&clamp) * w.transpose()
 }
 
 #[inline]
