@@ -70,7 +70,8 @@ impl NewtonProblem<'_> {
     }
 }
 
-/// Iterates from `x` (boundary conditions applied) to the residual tolerance or the cap.
+/// Iterates from `x` (boundary conditions applied) to the residual tolerance or the cap;
+/// returns the report and the total energy (J) at the start and at the end.
 ///
 /// # Errors
 /// [`SolverError::NotPositiveDefinite`] if the projected Hessian cannot be factored.
@@ -80,7 +81,7 @@ pub(super) fn solve(
     linear: &mut ReusingSolver,
     x: &mut [Vector3<f64>],
     rotations: &mut [Matrix3<f64>],
-) -> Result<SolveReport, SolverError> {
+) -> Result<(SolveReport, [f64; 2]), SolverError> {
     let NewtonProblem {
         energy,
         pattern,
@@ -94,6 +95,7 @@ pub(super) fn solve(
     let mut gradient = problem.gradient(x, rotations);
     let mut residual = problem.residual(&gradient);
     let mut energy_now = problem.value(x, rotations);
+    let energy_start = energy_now;
     report.record(residual, start.elapsed().as_secs_f64());
     let n = pattern.n_dofs();
     let factorizations_before = linear.factorizations();
@@ -158,7 +160,7 @@ pub(super) fn solve(
         report.record(residual, start.elapsed().as_secs_f64());
     }
     report.converged = residual <= params.tolerance;
-    Ok(report)
+    Ok((report, [energy_start, energy_now]))
 }
 
 /// The forcing term η of a Newton system at dimensionless residual `residual`: after the step

@@ -250,7 +250,7 @@ impl Simulator {
                 &mut x,
                 &mut self.rotations,
             ),
-            Method::Newton => self.newton(&mut x, None)?,
+            Method::Newton => self.newton(&mut x, None)?.0,
         };
         self.finish(report)?;
         Ok(x)
@@ -306,13 +306,11 @@ impl Simulator {
             }
             registration.model_to_cloud = counts.model_to_cloud;
             registration.cloud_to_model = counts.cloud_to_model;
-            self.energy.update_rotations(&x, &mut self.rotations);
-            let before = self.energy.value(&x, &self.rotations) + terms.energy(&x);
             // New correspondences: the last factor preconditions their matrix poorly (17–21
             // CG iterations in the loop against one after a fresh factorization).
             self.linear.registered.refactor_next();
-            last = Some(self.newton(&mut x, Some(&terms))?);
-            let after = self.energy.value(&x, &self.rotations) + terms.energy(&x);
+            let (report, [before, after]) = self.newton(&mut x, Some(&terms))?;
+            last = Some(report);
             registration.total_energy.extend([before, after]);
             registration.outer_iterations += 1;
             if before - after <= OUTER_TOLERANCE * before.abs() {
@@ -323,7 +321,7 @@ impl Simulator {
             Some(report) => report,
             None => {
                 registration.fell_back = true;
-                self.newton(&mut x, None)?
+                self.newton(&mut x, None)?.0
             }
         };
         self.last_registration_report = Some(registration);
@@ -358,12 +356,13 @@ impl Simulator {
         Ok(x)
     }
 
-    /// Newton from `x` with the current coupling and optional extra attachments.
+    /// Newton from `x` with the current coupling and optional extra attachments; the report
+    /// and the total energy (J) before and after.
     fn newton(
         &mut self,
         x: &mut [Vector3<f64>],
         attachments: Option<&Attachments>,
-    ) -> Result<SolveReport, SolverError> {
+    ) -> Result<(SolveReport, [f64; 2]), SolverError> {
         let problem = NewtonProblem {
             energy: &self.energy,
             pattern: &self.pattern,
