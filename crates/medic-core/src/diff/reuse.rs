@@ -3,10 +3,10 @@
 //! or, for the next solves, when it needed more than a set number of iterations — one fresh
 //! factorization after the first slow reuse, twice as many after each further one in a row
 //! (up to [`MAX_FRESH_RUN`]), so a sequence of matrices that the previous factor never serves
-//! (the loop's J_d at successive registered states) stops paying for the failed reuse. A direction of
-//! non-positive curvature met by CG proves the matrix is not positive definite: that is
-//! reported at once, without the factorization that would fail. Newton's trust-region steps
-//! reuse the factorization the same way as their preconditioner.
+//! (the loop's J_d at successive registered states) stops paying for the failed reuse. A
+//! direction of non-positive curvature met by CG proves the matrix is not positive definite:
+//! that is reported at once, without the factorization that would fail. Newton's trust-region
+//! steps reuse the factorization the same way as their preconditioner.
 use std::time::Instant;
 
 use super::{pcg, steihaug, Factorization, HessianMatrix, HessianPattern, TrustRegionStep};
