@@ -26,7 +26,10 @@ use crate::CoreError;
 /// fraction in the last one.
 pub const OUTER_TOLERANCE: f64 = 1e-4;
 
-/// Relative residual to which CG solves the Jacobian system when it reuses a factorization.
+/// Relative residual to which CG solves the Jacobian system when it reuses a factorization —
+/// or the solver's residual tolerance where that is looser: J_d taken at a state converged to
+/// relative residual r is itself off by about r (the loop's solves stop at 1e-4), so a tighter
+/// linear solve buys nothing.
 pub const JACOBIAN_TOLERANCE: f64 = 1e-6;
 
 /// The last J_d with the state and end-effector position it was taken at: the next J_d's CG
@@ -406,7 +409,8 @@ impl Simulator {
     /// J_d = dx/dp (one 3×3 block per vertex, `[v][(k, axis)] = ∂x_{v,k}/∂p_axis`) at `x` with
     /// the boundary conditions for `p` imposed, by implicit differentiation with the exact
     /// Hessian (DESIGN.md §3). Coupled rows are I, fixed rows 0. The last factorization is
-    /// reused as a CG preconditioner (to [`JACOBIAN_TOLERANCE`]) and renewed when CG struggles.
+    /// reused as a CG preconditioner (to [`JACOBIAN_TOLERANCE`], or the solver's tolerance where
+    /// looser) and renewed when CG struggles.
     ///
     /// # Errors
     /// [`SolverError::InvalidInput`] for a malformed state or when nothing is coupled;
@@ -461,7 +465,7 @@ impl Simulator {
             &matrix,
             &mut columns,
             guess,
-            JACOBIAN_TOLERANCE,
+            JACOBIAN_TOLERANCE.max(self.params.tolerance),
         )?;
         self.last_jacobian_report = Some(report);
         let mut jacobian = per_vertex(&self.pattern, x.len(), &columns);
