@@ -2,7 +2,7 @@
 //! J_d of candidate faces; CG reuse; Newton against XPBD.
 mod common;
 
-use common::{box_scene, centroid, simulator, squashed, top_face_near};
+use common::{box_scene, centroid, coupled_box, simulator, squashed, top_face_near};
 use medic_core::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
 use medic_core::dynamics::{Method, Simulator, SolverError, JACOBIAN_TOLERANCE};
 use nalgebra::{Matrix3, Vector3};
@@ -221,11 +221,7 @@ fn newton_and_xpbd_reach_the_same_state() {
 
 #[test]
 fn indefinite_hessian_raises_instead_of_returning_nan() {
-    let (mesh, fixed) = box_scene();
-    let mut sim = simulator(&mesh, &fixed, Method::Newton);
-    let face = top_face_near(&mesh, 0.015, 0.015);
-    sim.couple(mesh.vertices(), face, None).unwrap();
-    let p = centroid(&mesh, face);
+    let (mesh, mut sim, p) = coupled_box();
     let result = sim.jacobian(&squashed(&mesh), &p);
     assert!(
         matches!(result, Err(SolverError::NotPositiveDefinite(_))),
@@ -235,11 +231,7 @@ fn indefinite_hessian_raises_instead_of_returning_nan() {
 
 #[test]
 fn non_positive_curvature_in_cg_is_reported_without_a_factorization() {
-    let (mesh, fixed) = box_scene();
-    let mut sim = simulator(&mesh, &fixed, Method::Newton);
-    let face = top_face_near(&mesh, 0.015, 0.015);
-    sim.couple(mesh.vertices(), face, None).unwrap();
-    let p = centroid(&mesh, face);
+    let (mesh, sim, p) = coupled_box();
     let (pattern, at_rest) = sim.hessian(mesh.vertices(), &p, Curvature::Exact).unwrap();
     let (_, indefinite) = sim.hessian(&squashed(&mesh), &p, Curvature::Exact).unwrap();
     let rhs = || vec![1.0; pattern.n_dofs()];
@@ -265,11 +257,7 @@ fn non_positive_curvature_in_cg_is_reported_without_a_factorization() {
 
 #[test]
 fn slow_reuse_doubles_the_run_of_fresh_factorizations() {
-    let (mesh, fixed) = box_scene();
-    let mut sim = simulator(&mesh, &fixed, Method::Newton);
-    let face = top_face_near(&mesh, 0.015, 0.015);
-    sim.couple(mesh.vertices(), face, None).unwrap();
-    let p = centroid(&mesh, face);
+    let (mesh, mut sim, p) = coupled_box();
     let pushed = sim
         .solve(mesh.vertices(), &(p - Vector3::new(0.0, 0.0, 2e-3)))
         .unwrap();

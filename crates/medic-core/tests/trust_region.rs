@@ -3,12 +3,8 @@
 //! exact Hessian is indefinite converging to the known minimum.
 mod common;
 
-use std::sync::Arc;
-
-use common::{box_scene, centroid, simulator, squashed, top_face_near};
+use common::{coupled_box, squashed};
 use medic_core::diff::{steihaug, Curvature, Factorization, HessianMatrix, HessianPattern};
-use medic_core::dynamics::{Method, Simulator};
-use medic_core::mesh::TetMesh;
 use nalgebra::Vector3;
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -46,16 +42,6 @@ fn negative_curvature_direction(pattern: &HessianPattern, matrix: &HessianMatrix
         p.iter_mut().zip(&r).for_each(|(p, r)| *p = r + beta * *p);
     }
     panic!("CG met no negative curvature");
-}
-
-/// The test box coupled at a top face near its centre, and that face's rest centroid (m).
-fn coupled_box() -> (Arc<TetMesh>, Simulator, Vector3<f64>) {
-    let (mesh, fixed) = box_scene();
-    let mut sim = simulator(&mesh, &fixed, Method::Newton);
-    let face = top_face_near(&mesh, 0.015, 0.015);
-    sim.couple(mesh.vertices(), face, None).unwrap();
-    let p = centroid(&mesh, face);
-    (mesh, sim, p)
 }
 
 fn relative(a: f64, b: f64) -> f64 {

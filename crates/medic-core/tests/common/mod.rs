@@ -62,3 +62,13 @@ pub fn squashed(mesh: &TetMesh) -> Vec<Vector3<f64>> {
         .map(|v| Vector3::new(v.x, v.y, v.z / 3.0))
         .collect()
 }
+
+/// The test box coupled at a top face near its centre, and that face's rest centroid (m).
+pub fn coupled_box() -> (Arc<TetMesh>, Simulator, Vector3<f64>) {
+    let (mesh, fixed) = box_scene();
+    let mut sim = simulator(&mesh, &fixed, Method::Newton);
+    let face = top_face_near(&mesh, 0.015, 0.015);
+    sim.couple(mesh.vertices(), face, None).unwrap();
+    let p = centroid(&mesh, face);
+    (mesh, sim, p)
+}
