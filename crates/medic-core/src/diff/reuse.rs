@@ -1,9 +1,10 @@
 //! Solving with an assembled Hessian while reusing the last factorization (DESIGN.md §3
 //! "Cost"): preconditioned CG with the stale factor first, a fresh factorization when CG fails
 //! or, for the next solves, when it needed more than a set number of iterations — one fresh
-//! factorization after the first slow reuse, twice as many after each further one in a row
-//! (up to [`MAX_FRESH_RUN`]), so a sequence of matrices that the previous factor never serves
-//! (the loop's J_d at successive registered states) stops paying for the failed reuse. A
+//! factorization after a slow reuse; after a reuse that needed more than twice that number,
+//! twice as many as after the last such one (up to [`MAX_FRESH_RUN`]), so a sequence of
+//! matrices that the previous factor never serves (the loop's J_d at successive registered
+//! states) stops paying for the failed reuse. A
 //! direction of non-positive curvature met by CG proves the matrix is not positive definite:
 //! that is reported at once, without the factorization that would fail. Newton's trust-region
 //! steps reuse the factorization the same way as their preconditioner.
@@ -97,10 +98,17 @@ impl ReusingSolver {
         self.factor.as_ref()
     }
 
-    /// Records how many CG iterations a reuse of the stale factor took (`None`: it failed).
+    /// Records how many CG iterations a reuse of the stale factor took (`None`: it failed): up
+    /// to `refactor_after`, reuse goes on; up to twice that, the next solve factors afresh;
+    /// beyond (or failed), the next run of fresh solves is twice the last such run.
     fn reused(&mut self, iterations: Option<usize>) {
+        let limit = self.policy.refactor_after;
         match iterations {
-            Some(n) if n <= self.policy.refactor_after => self.next_fresh_run = 1,
+            Some(n) if n <= limit => self.next_fresh_run = 1,
+            Some(n) if n <= 2 * limit => {
+                self.fresh_run = 1;
+                self.next_fresh_run = 1;
+            }
             _ => {
                 self.fresh_run = self.next_fresh_run;
                 self.next_fresh_run = (2 * self.next_fresh_run).min(MAX_FRESH_RUN);
