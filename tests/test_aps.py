@@ -6,6 +6,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
+from direct_jacobian import direct_jacobian
 
 import medic
 from medic.world import endoscope
@@ -123,11 +124,10 @@ def test_larger_l_min_and_alpha(scene, visible, selection):
 
 
 def reference_jacobian(scene, face):
-    """Couple the face, Simulator.jacobian (a fresh factorization), compose with the rows."""
+    """Couple the face, J_d by a direct SciPy solve, compose with the rows."""
     sim = medic.Simulator(scene.mesh, scene.phantom.fixed)
     sim.couple(face, x=scene.x)
-    jd = sim.jacobian(scene.x, sim.p0)
-    assert sim.last_jacobian_report.factorized
+    jd = direct_jacobian(sim, scene.x, sim.p0)
     rows = scene.objective.average_jacobian(scene.x)
     return rows @ jd.reshape(-1, 3)
 

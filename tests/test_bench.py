@@ -62,7 +62,9 @@ def case():
 
 def test_naive_aps_peer_gives_the_selection_jacobians(case):
     """The naive per-candidate refactorization computes what APS computes from one
-    factorization: the candidates' J_avg agree to 1e-8 relative."""
+    factorization: the candidates' J_avg agree to 1e-5 relative, the accuracy of the peer's
+    J_d (CG on a fresh single-precision factor to a relative residual of 1e-6; APS itself is
+    checked against direct solves to 1e-8 in test_aps.py)."""
     rest = case.mesh.vertices
     objective = case.objective()
     sim = medic.Simulator(case.mesh, case.fixed)
@@ -74,7 +76,7 @@ def test_naive_aps_peer_gives_the_selection_jacobians(case):
     for face in np.random.default_rng(0).choice(candidates, size=3, replace=False):
         naive = naive_candidate_jacobian(reference, rest, rows, int(face))
         shared = selection.jacobians[face]
-        assert np.linalg.norm(shared - naive) <= 1e-8 * np.linalg.norm(naive)
+        assert np.linalg.norm(shared - naive) <= 1e-5 * np.linalg.norm(naive)
 
 
 def test_embree_visibility_peer_sees_the_same_faces(case):

@@ -3,6 +3,7 @@ Python API, against central differences of the converged solve."""
 
 import numpy as np
 import pytest
+from direct_jacobian import direct_jacobian
 
 import medic
 from medic.mesh import bottom_vertices, box, nearest_surface_face
@@ -46,9 +47,8 @@ def test_candidate_jacobian_equals_coupling_the_face(scene):
         face = nearest_surface_face(mesh, point)
         schur = sim.candidate_jacobian(h0, face)
         sim.couple(face)
-        direct = sim.jacobian(mesh.vertices, sim.p0)
+        direct = direct_jacobian(sim, mesh.vertices, sim.p0)
         assert np.linalg.norm(schur - direct) <= 1e-8 * np.linalg.norm(direct)
-    assert sim.last_jacobian_report is not None
 
 
 def test_not_positive_definite_raises_solver_error(scene):

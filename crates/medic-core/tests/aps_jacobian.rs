@@ -1,10 +1,13 @@
 //! J_avg of sampled APS candidates from the shared factorization and selected inversion against
-//! (a) coupling the face and calling `Simulator::jacobian` (a fresh factorization) composed with
-//! the objective's average rows, and (b) central differences of the converged forward solve
-//! composed with the observation's group averages (paper Eq. 11), at rest and at a deformed
-//! equilibrium.
+//! (a) coupling the face and solving its Hessian system directly (a fresh f64 factorization)
+//! composed with the objective's average rows, and (b) central differences of the converged
+//! forward solve composed with the observation's group averages (paper Eq. 11), at rest and at
+//! a deformed equilibrium.
+mod common;
+
 use std::sync::Arc;
 
+use common::direct_jacobian;
 use medic_core::aps::{select_assistance_position, ApsParams, CandidateJacobians};
 use medic_core::dynamics::{Material, Simulator, SolverParams};
 use medic_core::exposure::{Dissection, ExposureObjective, ExposureParams};
@@ -54,8 +57,7 @@ fn reference(s: &Scene, x: &[Vector3<f64>], face: usize) -> Matrix2x3<f64> {
     let mut sim = s.simulator.clone();
     sim.couple(x, face, None).unwrap();
     let p0 = sim.boundary().contact_origin().unwrap();
-    let jd = sim.jacobian(x, &p0).unwrap();
-    assert!(sim.last_jacobian_report().unwrap().factorized);
+    let jd = direct_jacobian(&sim, x, &p0);
     let average = s.objective.average_jacobian(x).unwrap();
     compose(&[&average.wedge, &average.shear], &jd)
 }

@@ -2,7 +2,9 @@
 //! J_d of candidate faces; CG reuse; Newton against XPBD.
 mod common;
 
-use common::{box_scene, centroid, coupled_box, simulator, squashed, top_face_near};
+use common::{
+    box_scene, centroid, coupled_box, direct_jacobian, simulator, squashed, top_face_near,
+};
 use medic_core::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
 use medic_core::dynamics::{Method, Simulator, SolverError, JACOBIAN_TOLERANCE};
 use nalgebra::{Matrix3, Vector3};
@@ -155,7 +157,7 @@ fn schur_identity_equals_direct_coupling() {
         };
         sim.couple(&x, face, None).unwrap();
         let p0 = sim.boundary().contact_origin().unwrap();
-        let direct = sim.jacobian(&x, &p0).unwrap();
+        let direct = direct_jacobian(&sim, &x, &p0);
         let error = relative_frobenius(&schur, &direct);
         println!("Schur identity vs direct coupling, face {face}: {error:e}");
         assert!(error <= 1e-8, "face {face}: {error:e}");
@@ -181,8 +183,7 @@ fn cg_with_reuse_matches_a_fresh_factorization() {
         reused += usize::from(!report.factorized);
         let mut fresh_sim = simulator(&mesh, &fixed, Method::Newton);
         fresh_sim.couple(mesh.vertices(), face, None).unwrap();
-        let fresh = fresh_sim.jacobian(&x, &p).unwrap();
-        assert!(fresh_sim.last_jacobian_report().unwrap().factorized);
+        let fresh = direct_jacobian(&fresh_sim, &x, &p);
         let error = relative_frobenius(&with_reuse, &fresh);
         println!("CG with reuse vs fresh factorization, step {step}: {error:e} ({report:?})");
         // The relative error of the CG solution stays within its relative-residual tolerance.
@@ -282,4 +283,29 @@ fn slow_reuse_doubles_the_run_of_fresh_factorizations() {
         true, false, true, false, true, true, false, true, true, true, true, false,
     ];
     assert_eq!(fresh, expected);
+}
+
+#[test]
+fn a_fresh_single_precision_factor_serves_as_preconditioner() {
+    let (mesh, sim, p) = coupled_box();
+    let (pattern, matrix) = sim.hessian(mesh.vertices(), &p, Curvature::Exact).unwrap();
+    let b: Vec<f64> = (0..pattern.n_dofs())
+        .map(|i| (i % 7) as f64 - 3.0)
+        .collect();
+    let mut x = b.clone();
+    let mut solver = ReusingSolver::default();
+    let report = solver.solve(pattern, &matrix, &mut x, None, 1e-10).unwrap();
+    println!("{report:?}");
+    // The f32 factor leaves about 1e-6 for CG: a few iterations reach 1e-10.
+    assert!(report.factorized && (1..=4).contains(&report.cg_iterations));
+    let mut ax = vec![0.0; x.len()];
+    matrix.multiply(pattern, &x, &mut ax);
+    let residual = ax
+        .iter()
+        .zip(&b)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+        .sqrt()
+        / b.iter().map(|b| b * b).sum::<f64>().sqrt();
+    assert!(residual <= 1e-10, "{residual:e}");
 }

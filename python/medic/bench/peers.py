@@ -28,8 +28,8 @@ def naive_candidate_jacobian(
     sim: Simulator, x: np.ndarray, rows: np.ndarray, face: int
 ) -> np.ndarray:
     """The peer of APS, per candidate: couple the face (dropping the stored factorization; the
-    symbolic analysis is kept), J_d with a fresh factorization, compose with the objective's
-    average rows ``rows`` (3, 3N)."""
+    symbolic analysis is kept), J_d with a fresh factorization (single precision, then CG to a
+    relative residual of 1e-6), compose with the objective's average rows ``rows`` (3, 3N)."""
     sim.couple(face, x=x)
     jd = sim.jacobian(x, sim.p0)
     return rows @ jd.reshape(-1, 3)

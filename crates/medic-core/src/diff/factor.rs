@@ -1,4 +1,6 @@
-//! A numeric sparse Cholesky of an assembled Hessian, reusing the pattern's symbolic analysis.
+//! A numeric sparse Cholesky of an assembled Hessian, reusing the pattern's symbolic analysis:
+//! in f64 for direct solves, or in f32 as a CG preconditioner (DESIGN.md §3 "Cost": 1.3–1.5×
+//! faster to factor, solves to about 1e-6 relative, so CG reaches 1e-6 in one iteration).
 //! It runs sequentially: on this project's 2-core machines faer's parallel supernodal
 //! factorization was slower at the model sizes used (6.7 vs 11.9 ms at 3.4k DOFs).
 use super::{HessianMatrix, HessianPattern, SupernodalCholesky};
@@ -7,22 +9,57 @@ use crate::dynamics::SolverError;
 /// L Lᵀ = H̃ for one assembled matrix.
 #[derive(Debug, Clone)]
 pub struct Factorization {
-    cholesky: SupernodalCholesky,
+    cholesky: Cholesky,
+}
+
+#[derive(Debug, Clone)]
+enum Cholesky {
+    Double(SupernodalCholesky<f64>),
+    Single(SupernodalCholesky<f32>),
 }
 
 impl Factorization {
-    /// Factors `matrix` (pattern `pattern`).
+    /// Factors `matrix` (pattern `pattern`) in f64, for direct solves.
     ///
     /// # Errors
     /// [`SolverError::NotPositiveDefinite`] when the Cholesky breaks down.
     pub fn new(pattern: &HessianPattern, matrix: &HessianMatrix) -> Result<Self, SolverError> {
         let cholesky =
             SupernodalCholesky::new(pattern.symbolic_cholesky(), matrix.as_faer(pattern))?;
-        Ok(Self { cholesky })
+        Ok(Self {
+            cholesky: Cholesky::Double(cholesky),
+        })
+    }
+
+    /// Factors `matrix` in f32 to precondition CG, or in f64 where the f32 Cholesky breaks down
+    /// (a matrix too ill-conditioned for single precision).
+    ///
+    /// # Errors
+    /// [`SolverError::NotPositiveDefinite`] when the f64 Cholesky breaks down too.
+    pub fn preconditioner(
+        pattern: &HessianPattern,
+        matrix: &HessianMatrix,
+    ) -> Result<Self, SolverError> {
+        match SupernodalCholesky::new(pattern.symbolic_cholesky(), matrix.as_faer(pattern)) {
+            Ok(cholesky) => Ok(Self {
+                cholesky: Cholesky::Single(cholesky),
+            }),
+            Err(SolverError::NotPositiveDefinite(_)) => Self::new(pattern, matrix),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Whether [`Factorization::solve_in_place`] solves to f64 round-off (else to about 1e-6
+    /// relative: a preconditioner).
+    pub fn is_direct(&self) -> bool {
+        matches!(self.cholesky, Cholesky::Double(_))
     }
 
     /// Overwrites the columns of `rhs` (n × k, column-major) with H̃⁻¹ rhs.
     pub fn solve_in_place(&self, rhs: &mut [f64]) {
-        self.cholesky.solve_in_place(rhs);
+        match &self.cholesky {
+            Cholesky::Double(cholesky) => cholesky.solve_in_place(rhs),
+            Cholesky::Single(cholesky) => cholesky.solve_in_place(rhs),
+        }
     }
 }

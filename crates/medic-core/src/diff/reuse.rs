@@ -117,9 +117,10 @@ impl ReusingSolver {
     }
 
     /// Overwrites the k columns of `rhs` (n × k, column-major) with the solutions of
-    /// `matrix` · X = rhs, each to relative residual `tolerance` when CG is used (a fresh
-    /// factorization solves to round-off). `guess` (same layout) starts CG near the answer,
-    /// e.g. the previous control step's solution.
+    /// `matrix` · X = rhs, each to relative residual `tolerance` by CG preconditioned with the
+    /// stale factor, else with a fresh single-precision one (else, where CG on that does not
+    /// converge, by a direct double-precision solve). `guess` (same layout) starts CG near the
+    /// answer, e.g. the previous control step's solution.
     ///
     /// # Errors
     /// [`SolverError::NotPositiveDefinite`] when CG meets non-positive curvature or the fresh
@@ -135,7 +136,7 @@ impl ReusingSolver {
         let start = Instant::now();
         let mut report = LinearSolveReport::default();
         let max_iterations = self.policy.max_iterations;
-        if let Some(factor) = self.stale() {
+        let mut iterate = |factor: &Factorization, rhs: &mut [f64]| {
             let mut solution = guess.map_or_else(|| vec![0.0; rhs.len()], <[f64]>::to_vec);
             let outcome = pcg(
                 pattern,
@@ -146,7 +147,7 @@ impl ReusingSolver {
                 tolerance,
                 max_iterations,
             );
-            report.cg_iterations = outcome.iterations;
+            report.cg_iterations += outcome.iterations;
             if outcome.indefinite {
                 return Err(SolverError::NotPositiveDefinite(format!(
                     "CG met a direction of non-positive curvature after {} iterations",
@@ -155,19 +156,31 @@ impl ReusingSolver {
             }
             if outcome.converged {
                 rhs.copy_from_slice(&solution);
-                self.reused(Some(outcome.iterations));
+            }
+            Ok(outcome.converged.then_some(outcome.iterations))
+        };
+        if let Some(factor) = self.stale() {
+            let iterations = iterate(factor, rhs)?;
+            self.reused(iterations);
+            if iterations.is_some() {
                 report.seconds = start.elapsed().as_secs_f64();
                 return Ok(report);
             }
-            self.reused(None);
         }
         let factor_start = Instant::now();
         self.factorizations += 1;
-        let factor = Factorization::new(pattern, matrix)?;
+        let mut factor = Factorization::preconditioner(pattern, matrix)?;
         report.factorization_seconds = factor_start.elapsed().as_secs_f64();
-        factor.solve_in_place(rhs);
-        self.factor = Some(factor);
         report.factorized = true;
+        let solved = !factor.is_direct() && iterate(&factor, rhs)?.is_some();
+        if !solved {
+            if !factor.is_direct() {
+                self.factorizations += 1;
+                factor = Factorization::new(pattern, matrix)?;
+            }
+            factor.solve_in_place(rhs);
+        }
+        self.factor = Some(factor);
         report.seconds = start.elapsed().as_secs_f64();
         Ok(report)
     }
@@ -211,10 +224,10 @@ impl ReusingSolver {
             self.reused(None);
         }
         self.factorizations += 1;
-        let factor = match Factorization::new(pattern, matrix) {
+        let factor = match Factorization::preconditioner(pattern, matrix) {
             Err(SolverError::NotPositiveDefinite(_)) => {
                 self.factorizations += 1;
-                Factorization::new(pattern, &positive_definite())?
+                Factorization::preconditioner(pattern, &positive_definite())?
             }
             result => result?,
         };

@@ -293,7 +293,7 @@ mod tests {
     fn selected(nx: usize, ny: usize, nz: usize) -> (SelectedInverse, nalgebra::DMatrix<f64>) {
         let a = grid_matrix(nx, ny, nz);
         let symbolic = SupernodalSymbolic::new(a.symbolic()).unwrap();
-        let factor = SupernodalCholesky::new(&symbolic, a.as_ref()).unwrap();
+        let factor = SupernodalCholesky::<f64>::new(&symbolic, a.as_ref()).unwrap();
         let inverse = dense(&a).try_inverse().unwrap();
         (SelectedInverse::new(factor), inverse)
     }
@@ -344,7 +344,7 @@ mod tests {
                 .build()
                 .unwrap();
             pool.install(|| {
-                let factor = SupernodalCholesky::new(&symbolic, a.as_ref()).unwrap();
+                let factor = SupernodalCholesky::<f64>::new(&symbolic, a.as_ref()).unwrap();
                 let z = SelectedInverse::new(factor);
                 z.blocks.concat()
             })
@@ -357,7 +357,7 @@ mod tests {
             .zip(&two)
             .all(|(a, b)| a.to_bits() == b.to_bits()));
         // The chunked products are right too: columns of A⁻¹ by solves.
-        let factor = SupernodalCholesky::new(&symbolic, a.as_ref()).unwrap();
+        let factor = SupernodalCholesky::<f64>::new(&symbolic, a.as_ref()).unwrap();
         let z = SelectedInverse::new(factor.clone());
         let n = a.nrows();
         let mut checked = 0;

@@ -145,18 +145,47 @@ impl SupernodalSymbolic {
     }
 }
 
-/// The numeric factor L of one matrix, on a [`SupernodalSymbolic`].
-#[derive(Debug, Clone)]
-pub struct SupernodalCholesky {
-    symbolic: SupernodalSymbolic,
-    values: Vec<f64>,
+/// A scalar the numeric factor can be stored in: f64 for direct solves and selected
+/// inversion, f32 for a preconditioner (half the memory traffic, twice the SIMD lanes).
+pub trait FactorScalar: faer::traits::ComplexField + Copy + Default {
+    /// The nearest value of this type.
+    fn from_f64(value: f64) -> Self;
+    /// The value as f64 (exact).
+    fn to_f64(self) -> f64;
 }
 
-impl SupernodalCholesky {
-    /// Factors `matrix` (lower triangle, the pattern `symbolic` was built from), sequentially.
+impl FactorScalar for f64 {
+    fn from_f64(value: f64) -> Self {
+        value
+    }
+    fn to_f64(self) -> f64 {
+        self
+    }
+}
+
+impl FactorScalar for f32 {
+    #[allow(clippy::cast_possible_truncation)] // rounding to f32 is the point
+    fn from_f64(value: f64) -> Self {
+        value as f32
+    }
+    fn to_f64(self) -> f64 {
+        f64::from(self)
+    }
+}
+
+/// The numeric factor L of one matrix, on a [`SupernodalSymbolic`], with values of type `T`.
+#[derive(Debug, Clone)]
+pub struct SupernodalCholesky<T = f64> {
+    symbolic: SupernodalSymbolic,
+    values: Vec<T>,
+}
+
+impl<T: FactorScalar> SupernodalCholesky<T> {
+    /// Factors `matrix` (lower triangle, the pattern `symbolic` was built from), sequentially,
+    /// after rounding its values to `T`.
     ///
     /// # Errors
-    /// [`SolverError::NotPositiveDefinite`] when a pivot is not positive;
+    /// [`SolverError::NotPositiveDefinite`] when a pivot is not positive (in `T`);
     /// [`SolverError::InvalidInput`] when `matrix` does not have the analysed dimension.
     pub fn new(
         symbolic: &SupernodalSymbolic,
@@ -170,11 +199,12 @@ impl SupernodalCholesky {
                 symbolic.n()
             )));
         }
+        let rounded: Vec<T> = matrix.val().iter().map(|&v| T::from_f64(v)).collect();
+        let matrix = SparseColMatRef::new(matrix.symbolic(), &rounded);
         let inner = &symbolic.inner;
-        let mut values = vec![0.0; inner.len_val()];
-        let params = Default::default();
+        let mut values = vec![T::default(); inner.len_val()];
         let mut buffer =
-            MemBuffer::new(inner.factorize_numeric_llt_scratch::<f64>(Par::Seq, params));
+            MemBuffer::new(inner.factorize_numeric_llt_scratch::<T>(Par::Seq, Default::default()));
         inner
             .factorize_numeric_llt(
                 &mut values,
@@ -183,7 +213,7 @@ impl SupernodalCholesky {
                 LltRegularization::default(),
                 Par::Seq,
                 MemStack::new(&mut buffer),
-                params,
+                Default::default(),
             )
             .map_err(|e| {
                 SolverError::NotPositiveDefinite(format!("supernodal Cholesky failed: {e:?}"))
@@ -200,11 +230,12 @@ impl SupernodalCholesky {
     }
 
     /// The values of L in the layout of [`SupernodalSymbolic::layout`].
-    pub fn values(&self) -> &[f64] {
+    pub fn values(&self) -> &[T] {
         &self.values
     }
 
-    /// Overwrites the columns of `rhs` (n × k, column-major, original ordering) with A⁻¹ rhs.
+    /// Overwrites the columns of `rhs` (n × k, column-major, original ordering) with A⁻¹ rhs,
+    /// solved in `T`.
     pub fn solve_in_place(&self, rhs: &mut [f64]) {
         let n = self.symbolic.n();
         if n == 0 {
@@ -212,13 +243,17 @@ impl SupernodalCholesky {
         }
         let k = rhs.len() / n;
         let inner = &self.symbolic.inner;
-        let mut buffer = MemBuffer::new(inner.solve_in_place_scratch::<f64>(k, Par::Seq));
+        let mut buffer = MemBuffer::new(inner.solve_in_place_scratch::<T>(k, Par::Seq));
+        let mut rounded: Vec<T> = rhs.iter().map(|&v| T::from_f64(v)).collect();
         LltRef::new(inner, &self.values).solve_in_place_with_conj(
             Conj::No,
-            MatMut::from_column_major_slice_mut(rhs, n, k),
+            MatMut::from_column_major_slice_mut(&mut rounded, n, k),
             Par::Seq,
             MemStack::new(&mut buffer),
         );
+        for (out, value) in rhs.iter_mut().zip(rounded) {
+            *out = value.to_f64();
+        }
     }
 }
 
@@ -283,7 +318,7 @@ pub(super) mod tests {
     fn solve_matches_dense() {
         let a = grid_matrix(7, 9, 1);
         let symbolic = SupernodalSymbolic::new(a.symbolic()).unwrap();
-        let factor = SupernodalCholesky::new(&symbolic, a.as_ref()).unwrap();
+        let factor = SupernodalCholesky::<f64>::new(&symbolic, a.as_ref()).unwrap();
         let n = a.nrows();
         let b: Vec<f64> = (0..2 * n).map(|i| ((i * 7) % 11) as f64 - 5.0).collect();
         let mut x = b.clone();
@@ -301,6 +336,36 @@ pub(super) mod tests {
     }
 
     #[test]
+    fn single_precision_solves_to_single_precision() {
+        let a = grid_matrix(9, 8, 7);
+        let symbolic = SupernodalSymbolic::new(a.symbolic()).unwrap();
+        let n = a.nrows();
+        let b: Vec<f64> = (0..n).map(|i| ((i * 7) % 11) as f64 - 5.0).collect();
+        let mut x = b.clone();
+        SupernodalCholesky::<f32>::new(&symbolic, a.as_ref())
+            .unwrap()
+            .solve_in_place(&mut x);
+        let m = dense(&a);
+        let bv = nalgebra::DVector::from_column_slice(&b);
+        let residual = (&m * nalgebra::DVector::from_column_slice(&x) - &bv).norm() / bv.norm();
+        println!("f32 factor and solve: relative residual {residual:e}");
+        // Single precision: well within 1e-5, and not to f64 round-off.
+        assert!(residual <= 1e-5 && residual >= 1e-12, "{residual:e}");
+    }
+
+    #[test]
+    fn single_precision_breaks_down_where_double_does_not() {
+        // [[1, 1], [1, 1 + 1e-9]]: positive definite, singular once rounded to f32.
+        let triplets =
+            [(0, 0, 1.0), (1, 0, 1.0), (1, 1, 1.0 + 1e-9)].map(|(r, c, v)| Triplet::new(r, c, v));
+        let a = SparseColMat::try_new_from_triplets(2, 2, &triplets).unwrap();
+        let symbolic = SupernodalSymbolic::new(a.symbolic()).unwrap();
+        assert!(SupernodalCholesky::<f64>::new(&symbolic, a.as_ref()).is_ok());
+        let err = SupernodalCholesky::<f32>::new(&symbolic, a.as_ref()).unwrap_err();
+        assert!(matches!(err, SolverError::NotPositiveDefinite(_)));
+    }
+
+    #[test]
     fn indefinite_matrix_is_reported() {
         let mut a = grid_matrix(4, 4, 2);
         let n = a.nrows();
@@ -309,7 +374,7 @@ pub(super) mod tests {
         let k = a.symbolic().col_ptr()[c];
         a.val_mut()[k] = -1.0;
         let symbolic = SupernodalSymbolic::new(a.symbolic()).unwrap();
-        let err = SupernodalCholesky::new(&symbolic, a.as_ref()).unwrap_err();
+        let err = SupernodalCholesky::<f64>::new(&symbolic, a.as_ref()).unwrap_err();
         assert!(matches!(err, SolverError::NotPositiveDefinite(_)));
     }
 }

@@ -3,9 +3,10 @@
 #![allow(dead_code)]
 use std::sync::Arc;
 
+use medic_core::diff::{jacobian_rhs, per_vertex, Curvature, Factorization};
 use medic_core::dynamics::{Material, Method, Simulator, SolverParams};
 use medic_core::mesh::{box_mesh, TetMesh};
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 
 pub const SIZE: [f64; 3] = [0.03, 0.03, 0.015];
 
@@ -71,4 +72,19 @@ pub fn coupled_box() -> (Arc<TetMesh>, Simulator, Vector3<f64>) {
     sim.couple(mesh.vertices(), face, None).unwrap();
     let p = centroid(&mesh, face);
     (mesh, sim, p)
+}
+
+/// J_d at `x` for `p` by a direct double-precision solve of the coupled exact-Hessian system:
+/// the reference for the Simulator's J_d, whose CG stops at `JACOBIAN_TOLERANCE`.
+pub fn direct_jacobian(sim: &Simulator, x: &[Vector3<f64>], p: &Vector3<f64>) -> Vec<Matrix3<f64>> {
+    let (pattern, hessian) = sim.hessian(x, p, Curvature::Exact).unwrap();
+    let mut columns = jacobian_rhs(&hessian);
+    Factorization::new(pattern, &hessian)
+        .unwrap()
+        .solve_in_place(&mut columns);
+    let mut jacobian = per_vertex(pattern, x.len(), &columns);
+    for &v in sim.boundary().coupled() {
+        jacobian[v] = Matrix3::identity();
+    }
+    jacobian
 }
