@@ -89,18 +89,20 @@ class AssistantParams:
     """After the exact Hessian at a registered state is found not positive definite, J_d takes
     the PSD-projected one (DESIGN.md §3) for this many steps before the exact one is tried
     again (a failed try costs an assembly and a factorization attempt)."""
-    solve_tolerance: float = 1e-4
+    solve_tolerance: float = 1e-3
     """Residual tolerance of the model's solves (dimensionless: the largest free-vertex force
-    over the characteristic edge force; the forward model's default is 1e-10). 1e-4 leaves
-    displacements of about 1e-4 cell (0.5 µm), three orders below the 1 mm cloud voxel the
-    registered state is fitted to, and saves 1–2 of a registered solve's 4–5 Newton
-    iterations."""
-    accepted_residual: float = 1e-3
+    over the characteristic edge force; the forward model's default is 1e-10). 1e-3 leaves
+    displacements of about 1e-3 cell (5 µm), two orders below the 1 mm cloud voxel the
+    registered state is fitted to; J_d's CG stops at it too. Against 1e-4, over a captured
+    40-step P1 push replayed with identical inputs: 2.42 instead of 2.80 Newton iterations per
+    registered solve, 248 instead of 358 CG iterations, registered solve + J_d 29 instead of
+    32–36 ms per frame."""
+    accepted_residual: float = 5e-3
     """A model solve that stops short of ``solve_tolerance`` at its cap is still used when its
     residual is at most this (recorded as a fall-back; above it the frame is held). Where the
     exact Hessian of a registered state is not positive definite, the projected-Newton
-    iteration can creep at 2e-4–9e-4 (P1 seed 5 held its last 11 frames that way at the
-    50-iteration cap); 1e-3 still leaves displacements of about 5 µm against the 1 mm cloud
+    iteration can creep at 2e-4–9e-4 (P1 seed 5 once held its last 11 frames that way at the
+    50-iteration cap); 5e-3 leaves displacements of about 25 µm against the 1 mm cloud
     voxel."""
     registration_weight: float = 1.0
     registration_iterations: int = 1
