@@ -64,7 +64,8 @@ def measure(cell: float) -> dict:
         cg += sim.last_jacobian_report.cg_iterations
     p = points[-1]
 
-    # A fresh numeric factorization (symbolic analysis reused) of the exact Hessian at x.
+    # A fresh numeric factorization (symbolic analysis reused) of the exact Hessian at x: in
+    # single precision, the preconditioner J_d and Newton make (CHOLMOD's is double).
     ours = []
     for _ in range(5):
         fresh = medic.Simulator(mesh, fixed_of(sim, mesh))
@@ -75,8 +76,8 @@ def measure(cell: float) -> dict:
     cholmod = median_ms(cholmod_factorization(sim, x, p), 5) / 1e3
     fd = median_ms(lambda: finite_difference_jacobian(sim, face, x, p), 3) / 1e3
     sim.couple(face)
-    sim.jacobian(x, p)  # factors: the direct J_d the FD Jacobian is compared with
-    direct = sim.last_jacobian_report.seconds
+    sim.jacobian(x, p)  # J_d with a fresh factorization, the FD Jacobian's counterpart
+    fresh_jacobian = sim.last_jacobian_report.seconds
     return {
         "cell_mm": cell * 1e3,
         "vertices": mesh.n_vertices,
@@ -92,7 +93,7 @@ def measure(cell: float) -> dict:
         "jacobian_cg_iterations": cg,
         "fd_jacobian_ms": fd * 1e3,
         "fd_over_amortized_jacobian": fd / float(np.mean(jacobian_s)),
-        "direct_jacobian_ms": direct * 1e3,
+        "fresh_jacobian_ms": fresh_jacobian * 1e3,
     }
 
 
@@ -111,13 +112,13 @@ def main() -> None:
     rows = [measure(0.005), measure(0.004)]
     print("Groove phantom 45°, contact on the flat top dragged around a 2.5 mm circle, 40 × 0.8 mm")
     print(
-        f"{'cell':>5} {'DOFs':>5} | {'factor ms':>9} {'CHOLMOD':>8} {'ratio':>6} | "
+        f"{'cell':>5} {'DOFs':>5} | {'f32 factor':>10} {'CHOLMOD':>8} {'ratio':>6} | "
         f"{'step ms mean/max':>16} | {'J_d ms mean/max':>15} {'FD J ms':>8} {'FD/J':>6} | "
         f"{'factorizations':>14}"
     )
     for r in rows:
         print(
-            f"{r['cell_mm']:>5.1f} {r['dofs']:>5} | {r['factorization_ms']:>9.1f} "
+            f"{r['cell_mm']:>5.1f} {r['dofs']:>5} | {r['factorization_ms']:>10.1f} "
             f"{r['cholmod_ms']:>8.1f} {r['factorization_ratio']:>6.2f} | "
             f"{r['step_mean_ms']:>7.1f} / {r['step_max_ms']:>6.1f} | "
             f"{r['jacobian_mean_ms']:>6.1f} / {r['jacobian_max_ms']:>6.1f} "

@@ -1,10 +1,13 @@
 //! J_d = dx/dp at the pushed equilibrium of the default model phantom: with a fresh numeric
 //! factorization of the exact Hessian (the symbolic analysis reused), and reusing the last
-//! factorization as the CG preconditioner one 0.8 mm step later (the control loop's case).
+//! factorization as the CG preconditioner one 0.8 mm step later (the control loop's case); and
+//! the numeric factorization of that Hessian alone, in double precision (direct solves, APS)
+//! and in single precision (the preconditioner Newton and J_d make).
 mod common;
 
 use common::{Scenario, CELL};
 use criterion::{criterion_group, criterion_main, Criterion};
+use medic_core::diff::{Curvature, Factorization};
 use medic_core::dynamics::Method;
 
 fn jacobian(c: &mut Criterion) {
@@ -26,6 +29,18 @@ fn jacobian(c: &mut Criterion) {
     let x_next = simulator.solve(&scenario.x, &next).unwrap();
     group.bench_function("reused factorization (CG)", |b| {
         b.iter(|| simulator.jacobian(&x_next, &next).unwrap())
+    });
+    group.finish();
+    let mut group = c.benchmark_group("numeric factorization");
+    let (pattern, matrix) = scenario
+        .simulator
+        .hessian(&scenario.x, &scenario.p, Curvature::Exact)
+        .unwrap();
+    group.bench_function("f64", |b| {
+        b.iter(|| Factorization::new(pattern, &matrix).unwrap())
+    });
+    group.bench_function("f32", |b| {
+        b.iter(|| Factorization::preconditioner(pattern, &matrix).unwrap())
     });
     group.finish();
 }

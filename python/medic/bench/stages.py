@@ -129,12 +129,15 @@ def jacobian(case: Case, *, quick: bool, repeats: int) -> list[Row]:
         sim.jacobian(x, point)
         fresh.append(sim.last_jacobian_report.factorization_seconds)
     ours = float(np.median(fresh) * 1e3)
-    what = "numeric factorization, exact Hessian"
+    what = "numeric factorization, exact Hessian (ours single precision)"
     if quick:
         rows.append(Row("jacobian", case.label, what, ours, tets=case.mesh.n_tets))
     else:
         cholmod = median_ms(cholmod_factorization(sim, x, point), repeats)
-        note = "the same matrix, symbolic analysis reused by both"
+        note = (
+            "the same matrix, symbolic analysis reused by both; ours in f32 (the preconditioner "
+            "Newton and J_d make), CHOLMOD in f64 (ours in f64: cargo bench --bench jacobian)"
+        )
         rows.append(
             Row("jacobian", case.label, what, ours, "CHOLMOD", cholmod, note, tets=case.mesh.n_tets)
         )
