@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import medic
-from medic.contact import SurfaceIndex, point_in_mesh
+from medic.contact import ACCEPTED_RESIDUAL, SurfaceIndex, point_in_mesh
 from medic.psm import CommandStream
 from medic.scene import load_scene
 from medic.world import PhantomWorld, endoscope
@@ -256,6 +256,30 @@ def drag(scene, mu):
         stream.step([STEP, 0.0, 0.0])
         world.frame()
     return world
+
+
+def test_xpbd_finishes_a_truth_solve_newton_leaves_short(scene):
+    """A truth solve that Newton leaves above ACCEPTED_RESIDUAL (here: capped at one iteration)
+    is continued by XPBD within it; the truth simulator keeps its Newton parameters."""
+    world = PhantomWorld(scene, seed=0)
+    stream = world.stream()
+    stream.move_to([*TOUCH_XY, TOP + 2.2e-3])
+    world.frame()
+    for _ in range(6):
+        stream.step([0.0, 0.0, -STEP])
+        world.frame()
+    assert world.contact_face is not None
+    capped = medic.SolverParams(max_iterations=1)
+    world.sim.params = capped
+    x, tip = world.truth_state, world.tip + [0.0, 0.0, -STEP]
+    world.sim.solve(x, world.contact.target(tip))
+    assert world.sim.last_report.residual > ACCEPTED_RESIDUAL  # Newton alone falls short
+    stream.step([0.0, 0.0, -STEP])
+    world.frame()  # no SolverError
+    report = world.sim.last_report
+    assert report.method == "xpbd" and report.residual <= ACCEPTED_RESIDUAL
+    assert world.sim.params.method == "newton" and world.sim.params.max_iterations == 1
+    assert np.linalg.norm(world.truth_state - x) > 1e-4  # the press moved the tissue
 
 
 def test_drag_without_friction_slips_at_the_first_frame(scene):

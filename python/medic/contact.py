@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from medic._core import ParameterError, Simulator, SolverError, TetMesh
+from medic._core import ParameterError, Simulator, SolverError, SolverParams, TetMesh
 
 __all__ = ["ContactModel", "SurfaceIndex", "point_in_mesh", "pressed_face"]
 
@@ -43,6 +43,9 @@ _EPS = 1e-14
 ACCEPTED_RESIDUAL = 1e-4
 """The largest truth-solve residual accepted (dimensionless: 1e-4 of the characteristic edge
 force leaves displacements of about 1e-4 cell, well under a pixel of the endoscope)."""
+XPBD_ITERATIONS = 2000
+"""The cap of the XPBD solve that continues a truth solve Newton left above
+ACCEPTED_RESIDUAL."""
 
 
 class SurfaceIndex:
@@ -245,9 +248,22 @@ class ContactModel:
     def _solve(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The truth state for end-effector position ``p`` from ``x``: the simulator's solve,
         accepted short of its tolerance down to ACCEPTED_RESIDUAL (Newton can stall near
-        1e-5 at a hard press, e.g. P1 no-aps seed 7); beyond that a SolverError."""
+        1e-5 at a hard press, e.g. P1 no-aps seed 7). Above it XPBD continues from Newton's
+        state, a descent method on the same energy that converges where Newton's trust region
+        creeps (P1 no-aps seed 8 once: residual 1.7e-3 after 200 Newton iterations; XPBD
+        reached 1e-4 in 33 iterations and 5e-11 in 638). Still above it: a SolverError."""
         x = self.sim.solve(x, p)
         report = self.sim.last_report
+        if not report.converged and report.residual > ACCEPTED_RESIDUAL:
+            newton = self.sim.params
+            self.sim.params = SolverParams(
+                method="xpbd", max_iterations=XPBD_ITERATIONS, tolerance=newton.tolerance
+            )
+            try:
+                x = self.sim.solve(x, p)
+            finally:
+                self.sim.params = newton
+            report = self.sim.last_report
         if not report.converged and report.residual > ACCEPTED_RESIDUAL:
             raise SolverError(
                 f"the truth solve did not converge: residual {report.residual:.3e} > "
