@@ -261,7 +261,8 @@ class PhantomWorld:
         renders it with the tool.
 
         Raises:
-            SolverError: the truth solve stopped above residual 1e-4 (200 Newton iterations).
+            SolverError: the truth solve stopped above residual 1e-4 (200 Newton iterations,
+                then up to 2000 of XPBD).
         """
         k = self.frame_index
         now = math.floor(self.clock.now() / self.frame_period + 1e-9)

@@ -26,10 +26,10 @@ use crate::CoreError;
 /// fraction in the last one.
 pub const OUTER_TOLERANCE: f64 = 1e-4;
 
-/// Relative residual to which CG solves the Jacobian system when it reuses a factorization —
-/// or the solver's residual tolerance where that is looser: J_d taken at a state converged to
-/// relative residual r is itself off by about r (the loop's solves stop at 1e-4), so a tighter
-/// linear solve buys nothing.
+/// Relative residual to which CG solves the Jacobian system (on the stale factor or a fresh
+/// single-precision one) — or the solver's residual tolerance where that is looser: J_d taken
+/// at a state converged to relative residual r is itself off by about r (the loop's solves stop
+/// at 1e-3), so a tighter linear solve buys nothing.
 pub const JACOBIAN_TOLERANCE: f64 = 1e-6;
 
 /// The last J_d with the state and end-effector position it was taken at: the next J_d's CG
