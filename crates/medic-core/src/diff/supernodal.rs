@@ -350,7 +350,7 @@ pub(super) mod tests {
         let residual = (&m * nalgebra::DVector::from_column_slice(&x) - &bv).norm() / bv.norm();
         println!("f32 factor and solve: relative residual {residual:e}");
         // Single precision: well within 1e-5, and not to f64 round-off.
-        assert!(residual <= 1e-5 && residual >= 1e-12, "{residual:e}");
+        assert!((1e-12..=1e-5).contains(&residual), "{residual:e}");
     }
 
     #[test]
