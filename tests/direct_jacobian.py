@@ -1,5 +1,6 @@
-"""J_d = dx/dp by a direct sparse solve in SciPy (SuperLU): a reference that shares neither
-medic's factorization nor its CG, whose J_d stops at a relative residual of 1e-6."""
+"""J_d = dx/dp by a direct sparse solve in SciPy (SuperLU) of medic's assembled Hessian (itself
+checked against finite differences): a reference that shares neither medic's factorization nor
+its CG (``Simulator.jacobian`` stops CG at a relative residual of 1e-6)."""
 
 import numpy as np
 import scipy.sparse as sp

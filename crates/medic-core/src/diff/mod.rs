@@ -19,5 +19,5 @@ pub use jacobian::{jacobian_rhs, per_vertex, AttachmentJacobian};
 pub use pattern::HessianPattern;
 pub use reuse::{LinearSolveReport, ReusePolicy, ReusingSolver};
 pub use selected_inverse::SelectedInverse;
-pub use supernodal::{SupernodalCholesky, SupernodalSymbolic, SupernodeLayout};
+pub use supernodal::{FactorScalar, SupernodalCholesky, SupernodalSymbolic, SupernodeLayout};
 pub use trust_region::{steihaug, TrustRegionStep};

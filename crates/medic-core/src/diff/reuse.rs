@@ -73,7 +73,8 @@ impl Default for ReusingSolver {
 }
 
 impl ReusingSolver {
-    /// Numeric factorizations attempted so far (failed ones included).
+    /// Fresh factorizations attempted so far (failed ones included; a single-precision
+    /// attempt and the double-precision one that replaces it when it breaks down count once).
     pub fn factorizations(&self) -> usize {
         self.factorizations
     }
