@@ -2,6 +2,7 @@
 //! whose factor — structure and values — is exposed for selected inversion (DESIGN.md §3 "Many
 //! candidate faces"). The numeric factorization and the solves run sequentially inside, so the
 //! factor is bit-for-bit the same whatever the rayon pool; callers parallelise around it.
+use std::borrow::Cow;
 use std::sync::Arc;
 
 use faer::dyn_stack::{MemBuffer, MemStack};
@@ -148,28 +149,32 @@ impl SupernodalSymbolic {
 /// A scalar the numeric factor can be stored in: f64 for direct solves and selected
 /// inversion, f32 for a preconditioner (half the memory traffic, twice the SIMD lanes).
 pub trait FactorScalar: faer::traits::ComplexField + Copy + Default {
-    /// The nearest value of this type.
-    fn from_f64(value: f64) -> Self;
-    /// The value as f64 (exact).
-    fn to_f64(self) -> f64;
+    /// `values` in this type: borrowed for f64 (no copy), rounded otherwise.
+    fn from_f64s(values: &[f64]) -> Cow<'_, [Self]>;
+    /// Runs `f` on `values` in this type (in place for f64) and stores the result in `values`.
+    fn in_place(values: &mut [f64], f: impl FnOnce(&mut [Self]));
 }
 
 impl FactorScalar for f64 {
-    fn from_f64(value: f64) -> Self {
-        value
+    fn from_f64s(values: &[f64]) -> Cow<'_, [Self]> {
+        Cow::Borrowed(values)
     }
-    fn to_f64(self) -> f64 {
-        self
+    fn in_place(values: &mut [f64], f: impl FnOnce(&mut [Self])) {
+        f(values);
     }
 }
 
 impl FactorScalar for f32 {
     #[allow(clippy::cast_possible_truncation)] // rounding to f32 is the point
-    fn from_f64(value: f64) -> Self {
-        value as f32
+    fn from_f64s(values: &[f64]) -> Cow<'_, [Self]> {
+        Cow::Owned(values.iter().map(|&v| v as f32).collect())
     }
-    fn to_f64(self) -> f64 {
-        f64::from(self)
+    fn in_place(values: &mut [f64], f: impl FnOnce(&mut [Self])) {
+        let mut rounded = Self::from_f64s(values).into_owned();
+        f(&mut rounded);
+        for (out, value) in values.iter_mut().zip(rounded) {
+            *out = f64::from(value);
+        }
     }
 }
 
@@ -199,7 +204,7 @@ impl<T: FactorScalar> SupernodalCholesky<T> {
                 symbolic.n()
             )));
         }
-        let rounded: Vec<T> = matrix.val().iter().map(|&v| T::from_f64(v)).collect();
+        let rounded = T::from_f64s(matrix.val());
         let matrix = SparseColMatRef::new(matrix.symbolic(), &rounded);
         let inner = &symbolic.inner;
         let mut values = vec![T::default(); inner.len_val()];
@@ -244,16 +249,14 @@ impl<T: FactorScalar> SupernodalCholesky<T> {
         let k = rhs.len() / n;
         let inner = &self.symbolic.inner;
         let mut buffer = MemBuffer::new(inner.solve_in_place_scratch::<T>(k, Par::Seq));
-        let mut rounded: Vec<T> = rhs.iter().map(|&v| T::from_f64(v)).collect();
-        LltRef::new(inner, &self.values).solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(&mut rounded, n, k),
-            Par::Seq,
-            MemStack::new(&mut buffer),
-        );
-        for (out, value) in rhs.iter_mut().zip(rounded) {
-            *out = value.to_f64();
-        }
+        T::in_place(rhs, |rhs| {
+            LltRef::new(inner, &self.values).solve_in_place_with_conj(
+                Conj::No,
+                MatMut::from_column_major_slice_mut(rhs, n, k),
+                Par::Seq,
+                MemStack::new(&mut buffer),
+            );
+        });
     }
 }
 
