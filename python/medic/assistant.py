@@ -89,21 +89,24 @@ class AssistantParams:
     """After the exact Hessian at a registered state is found not positive definite, J_d takes
     the PSD-projected one (DESIGN.md §3) for this many steps before the exact one is tried
     again (a failed try costs an assembly and a factorization attempt)."""
-    solve_tolerance: float = 1e-3
+    solve_tolerance: float = 1e-2
     """Residual tolerance of the model's solves (dimensionless: the largest free-vertex force
-    over the characteristic edge force; the forward model's default is 1e-10). 1e-3 leaves
-    displacements of about 1e-3 cell (5 µm), two orders below the 1 mm cloud voxel the
-    registered state is fitted to; J_d's CG stops at it too. Against 1e-4, over a captured
-    40-step P1 push replayed with identical inputs: 2.42 instead of 2.80 Newton iterations per
-    registered solve, 248 instead of 358 CG iterations, registered solve + J_d 29 instead of
-    32–36 ms per frame."""
-    accepted_residual: float = 5e-3
+    over the characteristic edge force; the forward model's default is 1e-10); J_d's CG stops
+    at it too. Set below what stereo noise alone does (``benchmarks/solve_tolerance.py``: P1,
+    8 steps into a push, four frames of the same truth, default and reconstructed models):
+    noise moves the registered state by 65–94 µm RMS (max 0.55–1.38 mm), J_d by 0.47–1.4 % and
+    the exposure error vector by 0.03–0.2; a solve stopped at 1e-2 departs from a converged one
+    (1e-10) by 4.8–7.5 µm RMS (max 64–219 µm), J_d by 0.24–0.36 % and the error vector by
+    ≤ 4e-5. At 3e-2, J_d's departure (0.64–0.73 %) exceeds the default model's noise. Against
+    1e-3, over the 40-step push of ``benchmarks/control_iteration.py``: 1.52 instead of 2.67
+    Newton iterations per registered solve on the default model phantom, 2.77 instead of 4.03
+    on the reconstructed one."""
+    accepted_residual: float = 2e-2
     """A model solve that stops short of ``solve_tolerance`` at its cap is still used when its
     residual is at most this (recorded as a fall-back; above it the frame is held). Where the
-    exact Hessian of a registered state is not positive definite, the projected-Newton
-    iteration can creep at 2e-4–9e-4 (P1 seed 5 once held its last 11 frames that way at the
-    50-iteration cap); 5e-3 leaves displacements of about 25 µm against the 1 mm cloud
-    voxel."""
+    exact Hessian of a registered state is not positive definite, Newton can creep short of
+    the tolerance; at 2e-2 the benchmark above finds the state 4.8–8.3 µm RMS (max 255 µm)
+    from the converged one."""
     registration_weight: float = 1.0
     registration_iterations: int = 1
     """Outer (correspondence) iterations per registered solve; each frame continues from the

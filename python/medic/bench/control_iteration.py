@@ -18,9 +18,9 @@ STEPS = 40
 MODELS = ("default model phantom", "reconstructed P1 model")
 
 
-def push(model_name: str, steps: int = STEPS) -> tuple[medic.Assistant, list[medic.StepRecord]]:
-    """A ``steps``-step push of the full method in the P1 world (seed 0) with ``model_name``
-    (one of MODELS) as the controller's model; the assistant and its non-held records."""
+def in_contact(model_name: str, steps: int = STEPS) -> tuple[medic.Assistant, PhantomWorld]:
+    """The full method in the P1 world (seed 0), stall detection off, with ``model_name`` (one
+    of MODELS) as the controller's model: requested and approached, ready to step."""
     scene = builtin_scene("p1").with_overrides({"params.steps": steps})
     world = PhantomWorld(scene, seed=0)
     params = medic.AssistantParams.from_scene(scene)
@@ -35,6 +35,13 @@ def push(model_name: str, steps: int = STEPS) -> tuple[medic.Assistant, list[med
         model = (phantom.mesh, phantom.fixed)
     assistant.request(left, right, *pixels, model=model)
     assistant.approach()
+    return assistant, world
+
+
+def push(model_name: str, steps: int = STEPS) -> tuple[medic.Assistant, list[medic.StepRecord]]:
+    """A ``steps``-step push of :func:`in_contact`'s assistant; the assistant and its non-held
+    records."""
+    assistant, world = in_contact(model_name, steps)
     while not assistant.done:
         assistant.step(*world.frame())
     return assistant, [r for r in assistant.records if r.status != "held"]
