@@ -19,6 +19,11 @@ pub struct ElasticEnergy {
     /// Per vertex, Σ over its tets of the shape-matching block's factor ¾ k_t (N/m): the
     /// Gauss–Seidel block's constant part ([`ShapeMatchingConstraints::vertex_block`]).
     shape_block: Vec<f64>,
+    /// Per edge (i, j), Σ over the tets containing it of k_t / 4 (N/m): the shape-matching
+    /// gradient at R held is Σ_t k_t (x_v − c_t) − Σ_t k_t R_t q_{t,v}, and since
+    /// x_v − c_t = −¼ Σ_{u ∈ t, u ≠ v} (x_u − x_v), its first part is Σ_u w_vu (x_v − x_u) over
+    /// the edges at v: one neighbour per edge instead of four vertices per tet.
+    shape_edge_weight: Vec<f64>,
     characteristic_force: f64,
 }
 
@@ -38,11 +43,18 @@ impl ElasticEnergy {
                     .sum()
             })
             .collect();
+        let mut shape_edge_weight = vec![0.0; mesh.edges().len()];
+        for t in 0..mesh.tets().len() {
+            for e in mesh.tet_edges(t) {
+                shape_edge_weight[e] += 0.25 * shape.stiffness[t];
+            }
+        }
         Self {
             distance: DistanceConstraints::new(mesh, material.distance_modulus, scale),
             shape,
             adjacency,
             shape_block,
+            shape_edge_weight,
             characteristic_force: (material.distance_modulus + material.shape_modulus)
                 * edge
                 * edge,
@@ -71,34 +83,34 @@ impl ElasticEnergy {
 
     /// Moves each of `rotations` one polar-iteration step towards polar(A_t(x))
     /// ([`super::polar_rotation_step`]): cheaper than [`ElasticEnergy::update_rotations`] and as
-    /// good where A_t changes little between calls. `rotated` becomes their
-    /// [`ElasticEnergy::rotated_offsets`].
+    /// good where A_t changes little between calls. `rest_forces` become theirs
+    /// ([`ElasticEnergy::rest_forces`]).
     pub fn step_rotations(
         &self,
         x: &[Vector3<f64>],
         rotations: &mut [Matrix3<f64>],
-        rotated: &mut [[Vector3<f64>; 4]],
+        rest_forces: &mut [[Vector3<f64>; 4]],
     ) {
         rotations
             .par_iter_mut()
-            .zip(rotated.par_iter_mut())
+            .zip(rest_forces.par_iter_mut())
             .with_min_len(128)
             .enumerate()
-            .for_each(|(t, (r, offsets))| {
+            .for_each(|(t, (r, forces))| {
                 *r = self.shape.rotation_step(x, t, r);
-                *offsets = self.shape.rotated_offsets(t, r);
+                *forces = self.shape.rest_forces(t, r);
             });
     }
 
-    /// R_t q_{t,i} per tet (m): the rotated rest offsets that [`ElasticEnergy::vertex_step`]
-    /// subtracts while the rotations are held (each used once per sweep, but read as 4 vectors
-    /// rather than a rotation and 4 offsets).
-    pub fn rotated_offsets(&self, rotations: &[Matrix3<f64>]) -> Vec<[Vector3<f64>; 4]> {
+    /// k_t R_t q_{t,i} per tet (N, [`ShapeMatchingConstraints::rest_forces`]): the part of the
+    /// shape-matching gradient that [`ElasticEnergy::vertex_step`] takes as given while the
+    /// rotations are held.
+    pub fn rest_forces(&self, rotations: &[Matrix3<f64>]) -> Vec<[Vector3<f64>; 4]> {
         rotations
             .par_iter()
             .with_min_len(128)
             .enumerate()
-            .map(|(t, r)| self.shape.rotated_offsets(t, r))
+            .map(|(t, r)| self.shape.rest_forces(t, r))
             .collect()
     }
 
@@ -156,20 +168,22 @@ impl ElasticEnergy {
     /// The block Gauss–Seidel step of vertex v, −B⁻¹ ∂E/∂x_v with B the positive definite
     /// 3×3 block of [`DistanceConstraints::hessian_block`] (projected) and
     /// [`ShapeMatchingConstraints::vertex_block`], and the gradient ∂E/∂x_v (N) it came from,
-    /// with the rotations held as their `rotated` offsets ([`ElasticEnergy::rotated_offsets`]).
+    /// with the rotations held as their `rest_forces` ([`ElasticEnergy::rest_forces`]). The
+    /// shape-matching part is summed over v's edges (see `shape_edge_weight`) and equals
+    /// [`ElasticEnergy::vertex_gradient`]'s to rounding.
     pub fn vertex_step(
         &self,
         x: &[Vector3<f64>],
-        rotated: &[[Vector3<f64>; 4]],
+        rest_forces: &[[Vector3<f64>; 4]],
         v: usize,
     ) -> (Vector3<f64>, Vector3<f64>) {
         let mut block = Matrix3::identity() * self.shape_block[v];
-        let mut g = self.shape_gradient(v, |t, local| {
-            self.shape.gradient_with(x, t, &rotated[t][local], local)
-        });
+        let mut g = -self.shape_gradient(v, |t, local| rest_forces[t][local]);
         for &(e, sign) in self.adjacency.edges(v) {
             let (edge_gradient, edge_block) = self.distance.gradient_and_block(x, e, true);
-            g += edge_gradient * sign;
+            // x_v − x_u = sign · (x_i − x_j) for the edge (i, j).
+            let [i, j] = self.distance.edges[e];
+            g += edge_gradient * sign + (x[i] - x[j]) * (sign * self.shape_edge_weight[e]);
             block += edge_block;
         }
         let regularised = |b: Matrix3<f64>| b + Matrix3::identity() * (1e-9 * b.trace() / 3.0);
@@ -218,44 +232,76 @@ mod tests {
         energy.value(x, &rotations)
     }
 
-    #[test]
-    fn gradient_matches_central_differences() {
+    /// A box with a spatial stiffness field (as the simulated world's truth tissue has), its
+    /// energy and a deformed state.
+    fn deformed_box() -> (ElasticEnergy, Vec<Vector3<f64>>) {
         let mesh = box_mesh([0.02, 0.015, 0.01], 0.005).unwrap();
         let material = Material {
             distance_modulus: 3e3,
             shape_modulus: 7e3,
         };
-        // A spatial stiffness field, as the simulated world's truth tissue has.
         let field: Vec<f64> = (0..mesh.tets().len())
             .map(|t| 1.0 + 0.3 * (t as f64 * 0.7).sin())
             .collect();
-        let energy = ElasticEnergy::new(&mesh, &material, &field);
         let x = deformed_state(&mesh);
-        let mut rotations = vec![Matrix3::identity(); mesh.tets().len()];
-        energy.update_rotations(&x, &mut rotations);
-        let analytic = energy.gradient(&x, &rotations);
+        (ElasticEnergy::new(&mesh, &material, &field), x)
+    }
+
+    /// The largest |numeric − analytic| over every coordinate, relative to the largest
+    /// |analytic|, with the numeric gradient by central differences of the energy (h = 0.1 µm).
+    fn relative_error_to_central_differences(
+        energy: &ElasticEnergy,
+        x: &[Vector3<f64>],
+        analytic: &[Vector3<f64>],
+    ) -> f64 {
         let h = 1e-7;
         let mut error = 0.0f64;
         let mut scale = 0.0f64;
         for v in 0..x.len() {
             for k in 0..3 {
-                let (mut plus, mut minus) = (x.clone(), x.clone());
+                let (mut plus, mut minus) = (x.to_vec(), x.to_vec());
                 plus[v][k] += h;
                 minus[v][k] -= h;
-                let numeric = (energy_at(&energy, &plus) - energy_at(&energy, &minus)) / (2.0 * h);
+                let numeric = (energy_at(energy, &plus) - energy_at(energy, &minus)) / (2.0 * h);
                 error = error.max((numeric - analytic[v][k]).abs());
                 scale = scale.max(analytic[v][k].abs());
             }
         }
-        println!(
-            "gradient vs central differences: relative error {:e}",
-            error / scale
-        );
-        assert!(
-            error / scale <= 1e-6,
-            "relative gradient error {:e}",
-            error / scale
-        );
+        error / scale
+    }
+
+    #[test]
+    fn gradient_matches_central_differences() {
+        let (energy, x) = deformed_box();
+        let mut rotations = vec![Matrix3::identity(); energy.shape.tets.len()];
+        energy.update_rotations(&x, &mut rotations);
+        let error =
+            relative_error_to_central_differences(&energy, &x, &energy.gradient(&x, &rotations));
+        println!("gradient vs central differences: relative error {error:e}");
+        assert!(error <= 1e-6, "relative gradient error {error:e}");
+    }
+
+    #[test]
+    fn gauss_seidel_gradient_matches_central_differences() {
+        // vertex_step sums the shape-matching part over edges, not tets (shape_edge_weight).
+        let (energy, x) = deformed_box();
+        let mut rotations = vec![Matrix3::identity(); energy.shape.tets.len()];
+        energy.update_rotations(&x, &mut rotations);
+        let rest_forces = energy.rest_forces(&rotations);
+        let swept: Vec<Vector3<f64>> = (0..x.len())
+            .map(|v| energy.vertex_step(&x, &rest_forces, v).1)
+            .collect();
+        let error = relative_error_to_central_differences(&energy, &x, &swept);
+        println!("Gauss-Seidel gradient vs central differences: relative error {error:e}");
+        assert!(error <= 1e-6, "relative gradient error {error:e}");
+        let gradient = energy.gradient(&x, &rotations);
+        let scale = gradient.iter().map(|g| g.norm()).fold(0.0, f64::max);
+        let rounding = swept
+            .iter()
+            .zip(&gradient)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        assert!(rounding <= 1e-12 * scale, "{rounding:e} against {scale:e}");
     }
 
     #[test]

@@ -38,12 +38,12 @@ pub(super) fn solve(
     let start = Instant::now();
     let mut report = SolveReport::new(Method::Xpbd);
     energy.update_rotations(x, rotations);
-    let mut rotated = energy.rotated_offsets(rotations);
+    let mut rest_forces = energy.rest_forces(rotations);
     let mut residual = energy.residual(x, rotations, free);
     report.record(residual, start.elapsed().as_secs_f64());
     while residual > params.tolerance && report.iterations < params.max_iterations {
-        let largest_gradient = sweep(energy, colouring, params.relaxation, x, &rotated);
-        energy.step_rotations(x, rotations, &mut rotated);
+        let largest_gradient = sweep(energy, colouring, params.relaxation, x, &rest_forces);
+        energy.step_rotations(x, rotations, &mut rest_forces);
         residual = largest_gradient / energy.characteristic_force();
         if residual <= params.tolerance || report.iterations + 1 == params.max_iterations {
             // The last entry is the residual itself, with the converged rotations.
@@ -64,14 +64,14 @@ fn sweep(
     colouring: &Colouring,
     relaxation: f64,
     x: &mut [Vector3<f64>],
-    rotated: &[[Vector3<f64>; 4]],
+    rest_forces: &[[Vector3<f64>; 4]],
 ) -> f64 {
     let mut largest: f64 = 0.0;
     for vertices in &colouring.vertices {
         let steps: Vec<(Vector3<f64>, Vector3<f64>)> = vertices
             .par_iter()
             .with_min_len(MIN_VERTICES_PER_TASK)
-            .map(|&v| energy.vertex_step(x, rotated, v))
+            .map(|&v| energy.vertex_step(x, rest_forces, v))
             .collect();
         for (&v, (step, gradient)) in vertices.iter().zip(steps) {
             x[v] += step * relaxation;

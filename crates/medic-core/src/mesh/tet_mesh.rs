@@ -95,6 +95,17 @@ impl TetMesh {
         self.vertices.len()
     }
 
+    /// Indices into [`TetMesh::edges`] of tet `t`'s six edges.
+    pub fn tet_edges(&self, t: usize) -> [usize; 6] {
+        let tet = self.tets[t];
+        [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)].map(|(a, b)| {
+            let key = [tet[a].min(tet[b]), tet[a].max(tet[b])];
+            self.edges
+                .binary_search(&key)
+                .expect("every tet edge is an edge")
+        })
+    }
+
     /// Rest volume (m³) of tet `t`.
     pub fn tet_volume(&self, t: usize) -> f64 {
         let [a, b, c, d] = self.tets[t];

@@ -28,11 +28,9 @@ impl DistanceConstraints {
         let edges = mesh.edges().to_vec();
         let x = mesh.vertices();
         let mut volume_share = vec![0.0; edges.len()];
-        for (t, tet) in mesh.tets().iter().enumerate() {
+        for t in 0..mesh.tets().len() {
             let share = scale[t] * mesh.tet_volume(t) / 6.0;
-            for (a, b) in [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)] {
-                let key = [tet[a].min(tet[b]), tet[a].max(tet[b])];
-                let e = edges.binary_search(&key).expect("edge of a tet");
+            for e in mesh.tet_edges(t) {
                 volume_share[e] += share;
             }
         }

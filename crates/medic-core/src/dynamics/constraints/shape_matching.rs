@@ -107,26 +107,16 @@ impl ShapeMatchingConstraints {
         rotation: &Matrix3<f64>,
         local: usize,
     ) -> Vector3<f64> {
-        self.gradient_with(x, t, &(rotation * self.rest_offsets[t][local]), local)
-    }
-
-    /// [`ShapeMatchingConstraints::gradient`] from the rotated rest offset R_t q_{t,i} (m),
-    /// e.g. one of [`ShapeMatchingConstraints::rotated_offsets`] kept while R_t is held.
-    #[inline]
-    pub fn gradient_with(
-        &self,
-        x: &[Vector3<f64>],
-        t: usize,
-        rotated_offset: &Vector3<f64>,
-        local: usize,
-    ) -> Vector3<f64> {
         let tet = &self.tets[t];
-        (x[tet[local]] - centroid(x, tet) - rotated_offset) * self.stiffness[t]
+        (x[tet[local]] - centroid(x, tet) - rotation * self.rest_offsets[t][local])
+            * self.stiffness[t]
     }
 
-    /// R_t q_{t,i} for the tet's four vertices (m).
-    pub fn rotated_offsets(&self, t: usize, rotation: &Matrix3<f64>) -> [Vector3<f64>; 4] {
-        self.rest_offsets[t].map(|q| rotation * q)
+    /// k_t R_t q_{t,i} (N) for the tet's four vertices: the pull of the rotated rest shape, the
+    /// part of ∂E_t/∂x_i that does not depend on x while R_t is held.
+    pub fn rest_forces(&self, t: usize, rotation: &Matrix3<f64>) -> [Vector3<f64>; 4] {
+        let k = self.stiffness[t];
+        self.rest_offsets[t].map(|q| rotation * q * k)
     }
 
     /// The 4×4 blocks (N/m) of the tet's Hessian at `x` with `rotation` = polar(A_t(x)),
