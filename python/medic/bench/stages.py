@@ -22,6 +22,9 @@ from medic.bench.peers import (
 from medic.bench.table import Row, median_ms
 
 XPBD_ITERATIONS = 50
+XPBD_ROUNDS = 5
+"""Alternating rounds of ours and Newton's XPBD timing: this VM's speed drifts by ±25 % over
+minutes, so the two are sampled in turn and compared by their medians."""
 PUSH_STEPS = 40
 """Steps of the push over which J_d and the control iteration are amortized (DESIGN.md §4)."""
 DRAG_RADIUS = 2.5e-3
@@ -35,25 +38,31 @@ def solve(case: Case, *, quick: bool, repeats: int) -> list[Row]:
     1e-10, the default) from the plain start, on its own (the amortized step with the J_d
     predictor is a row of :func:`jacobian`'s push)."""
     rows = []
-    ours = _xpbd_iteration_ms(case, repeats)
     if quick:
+        ours = _xpbd_iteration_ms(case, repeats)
         rows.append(Row("solve", case.label, "XPBD iteration", ours, tets=case.mesh.n_tets))
     else:
         from medic.bench.newton_xpbd import newton_xpbd_iteration_ms
 
         mesh = case.mesh
-        peer = newton_xpbd_iteration_ms(
-            mesh.vertices, mesh.tets, mesh.edges, case.fixed, iterations=XPBD_ITERATIONS
-        )
+        ours_runs, peer_runs = [], []
+        for _ in range(XPBD_ROUNDS):
+            ours_runs.append(_xpbd_iteration_ms(case, repeats))
+            peer = newton_xpbd_iteration_ms(
+                mesh.vertices, mesh.tets, mesh.edges, case.fixed, iterations=XPBD_ITERATIONS
+            )
+            peer_runs.append(peer.ms_per_iteration)
         rows.append(
             Row(
                 "solve",
                 case.label,
                 "XPBD iteration",
-                ours,
+                float(np.median(ours_runs)),
                 "Newton SolverXPBD (CPU)",
-                peer.ms_per_iteration,
-                peer.note,
+                float(np.median(peer_runs)),
+                f"{peer.note} Ours and the peer alternate, {XPBD_ROUNDS} rounds, medians "
+                f"(ours {', '.join(f'{t:.3f}' for t in ours_runs)}; the peer "
+                f"{', '.join(f'{t:.3f}' for t in peer_runs)} ms).",
                 tets=mesh.n_tets,
             )
         )
