@@ -97,10 +97,11 @@ class AssistantParams:
     noise moves the registered state by 65–94 µm RMS (max 0.55–1.38 mm), J_d by 0.47–1.4 % and
     the exposure error vector by 0.03–0.2; a solve stopped at 1e-2 departs from a converged one
     (1e-10) by 4.8–7.5 µm RMS (max 64–219 µm), J_d by 0.24–0.36 % and the error vector by
-    ≤ 4e-5. At 3e-2, J_d's departure (0.64–0.73 %) exceeds the default model's noise. Against
-    1e-3, over the 40-step push of ``benchmarks/control_iteration.py``: 1.52 instead of 2.67
-    Newton iterations per registered solve on the default model phantom, 2.77 instead of 4.03
-    on the reconstructed one."""
+    ≤ 4e-5: per model at least 10× below the noise in state RMS and 800× in the error vector,
+    J_d the closest (at most 0.7× its noise, on the phantom). At 3e-2 the reconstructed model's
+    J_d departure doubles (0.64–0.73 %). Against 1e-3, over the 40-step push of
+    ``benchmarks/control_iteration.py``: 1.52 instead of 2.67 Newton iterations per registered
+    solve on the default model phantom, 2.77 instead of 4.03 on the reconstructed one."""
     accepted_residual: float = 2e-2
     """A model solve that stops short of ``solve_tolerance`` at its cap is still used when its
     residual is at most this (recorded as a fall-back; above it the frame is held). Where the
