@@ -44,9 +44,9 @@ impl ElasticEnergy {
             })
             .collect();
         let mut shape_edge_weight = vec![0.0; mesh.edges().len()];
-        for t in 0..mesh.tets().len() {
+        for (t, k) in shape.stiffness.iter().enumerate() {
             for e in mesh.tet_edges(t) {
-                shape_edge_weight[e] += 0.25 * shape.stiffness[t];
+                shape_edge_weight[e] += 0.25 * k;
             }
         }
         Self {

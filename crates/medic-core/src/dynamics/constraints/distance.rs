@@ -28,8 +28,8 @@ impl DistanceConstraints {
         let edges = mesh.edges().to_vec();
         let x = mesh.vertices();
         let mut volume_share = vec![0.0; edges.len()];
-        for t in 0..mesh.tets().len() {
-            let share = scale[t] * mesh.tet_volume(t) / 6.0;
+        for (t, factor) in scale.iter().enumerate() {
+            let share = factor * mesh.tet_volume(t) / 6.0;
             for e in mesh.tet_edges(t) {
                 volume_share[e] += share;
             }
