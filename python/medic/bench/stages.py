@@ -33,8 +33,9 @@ VISIBILITY_STRIDE = 4
 
 
 def solve(case: Case, *, quick: bool, repeats: int) -> list[Row]:
-    """One XPBD iteration (the slope between 20 and 40 fixed iterations of a warm 0.8 mm step)
-    next to Newton's SolverXPBD on the same mesh; one converged warm step (Newton, residual
+    """One XPBD iteration (the slope between XPBD_ITERATIONS and twice as many fixed iterations
+    of a warm 0.8 mm step) next to Newton's SolverXPBD on the same mesh, the two timed in
+    XPBD_ROUNDS alternating rounds; one converged warm step (Newton, residual
     1e-10, the default) from the plain start, on its own (the amortized step with the J_d
     predictor is a row of :func:`jacobian`'s push)."""
     rows = []
