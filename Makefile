@@ -42,6 +42,7 @@ bench: $(BIN)/maturin
 	$(BIN)/python benchmarks/registration.py
 	$(BIN)/python benchmarks/perception.py
 	$(BIN)/python benchmarks/control_iteration.py
+	$(BIN)/python benchmarks/solve_tolerance.py
 
 # cargo fuzz (nightly toolchain, `cargo install cargo-fuzz`): each target of fuzz/ for
 # FUZZ_SECONDS, growing its corpus in fuzz/corpus/<target> (its own target dir: the sanitizer
