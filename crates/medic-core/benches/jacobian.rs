@@ -2,7 +2,8 @@
 //! factorization of the exact Hessian (the symbolic analysis reused), and reusing the last
 //! factorization as the CG preconditioner one 0.8 mm step later (the control loop's case); and
 //! the numeric factorization of that Hessian alone, in double precision (direct solves, APS)
-//! and in single precision (the preconditioner Newton and J_d make).
+//! and in single precision (the preconditioner Newton and J_d make); and the assembly of that
+//! Hessian, exact and PSD-projected (J_d's matrix at a registered state).
 mod common;
 
 use common::{Scenario, CELL};
@@ -42,6 +43,18 @@ fn jacobian(c: &mut Criterion) {
     group.bench_function("f32", |b| {
         b.iter(|| Factorization::preconditioner(pattern, &matrix).unwrap())
     });
+    group.finish();
+    let mut group = c.benchmark_group("hessian assembly");
+    for curvature in [Curvature::Exact, Curvature::Projected] {
+        group.bench_function(format!("{curvature:?}").to_lowercase(), |b| {
+            b.iter(|| {
+                scenario
+                    .simulator
+                    .hessian(&scenario.x, &scenario.p, curvature)
+                    .unwrap()
+            })
+        });
+    }
     group.finish();
 }
 

@@ -6,6 +6,7 @@ use common::{
     box_scene, centroid, coupled_box, direct_jacobian, simulator, squashed, top_face_near,
 };
 use medic_core::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
+use medic_core::dynamics::constraints::{Attachment, Attachments};
 use medic_core::dynamics::{Method, Simulator, SolverError, JACOBIAN_TOLERANCE};
 use nalgebra::{Matrix3, Vector3};
 
@@ -111,6 +112,111 @@ fn exact_hessian_matches_differences_of_the_gradient() {
         "relative Hessian error {:e}",
         error / scale
     );
+}
+
+#[test]
+fn attachment_terms_add_their_hessian_to_the_lower_triangle() {
+    // Soft attachments on every surface face (some touch the fixed bottom): the assembled
+    // matrix with them minus without them against differences of their gradient.
+    let (mesh, fixed) = box_scene();
+    let sim = simulator(&mesh, &fixed, Method::Newton);
+    let energy = sim.energy_terms();
+    let pattern = HessianPattern::new(&mesh, sim.boundary().fixed_mask()).unwrap();
+    let x = mesh.vertices().to_vec();
+    let terms = mesh
+        .surface_faces()
+        .iter()
+        .enumerate()
+        .map(|(i, face)| Attachment {
+            vertices: *face,
+            barycentric: [
+                0.2,
+                0.3 + 0.01 * (i % 5) as f64,
+                0.5 - 0.01 * (i % 5) as f64,
+            ],
+            target: Vector3::new(0.001, -0.002, 0.003),
+            stiffness: 10.0 + (i % 3) as f64,
+        })
+        .collect();
+    let attachments = Attachments::new(terms);
+    let mut rotations = vec![Matrix3::identity(); mesh.tets().len()];
+    energy.update_rotations(&x, &mut rotations);
+    let nothing = vec![false; x.len()];
+    let assemble = |with: Option<&Attachments>| {
+        HessianMatrix::assemble_with(
+            &pattern,
+            energy,
+            with,
+            &x,
+            &rotations,
+            &nothing,
+            Curvature::Exact,
+        )
+    };
+    let (with, without) = (assemble(Some(&attachments)), assemble(None));
+    let difference = HessianMatrix {
+        values: with
+            .values
+            .iter()
+            .zip(&without.values)
+            .map(|(a, b)| a - b)
+            .collect(),
+        coupling_rhs: with.coupling_rhs.clone(),
+    };
+    let gradient = |x: &[Vector3<f64>]| {
+        let mut g = vec![Vector3::zeros(); x.len()];
+        attachments.add_gradient(x, &mut g);
+        g
+    };
+    let n = pattern.n_dofs();
+    let (h, mut error, mut scale) = (1e-6, 0.0f64, 0.0f64);
+    let (mut unit, mut column) = (vec![0.0; n], vec![0.0; n]);
+    for v in (0..x.len()).filter(|v| !fixed.contains(v)) {
+        let b = pattern.vertex_block(v).unwrap();
+        for k in 0..3 {
+            unit.fill(0.0);
+            unit[3 * b + k] = 1.0;
+            difference.multiply(&pattern, &unit, &mut column);
+            let (mut plus, mut minus) = (x.clone(), x.clone());
+            plus[v][k] += h;
+            minus[v][k] -= h;
+            let (gp, gm) = (gradient(&plus), gradient(&minus));
+            for u in (0..x.len()).filter(|u| !fixed.contains(u)) {
+                let bu = pattern.vertex_block(u).unwrap();
+                for l in 0..3 {
+                    let numeric = (gp[u][l] - gm[u][l]) / (2.0 * h);
+                    error = error.max((numeric - column[3 * bu + l]).abs());
+                    scale = scale.max(column[3 * bu + l].abs());
+                }
+            }
+        }
+    }
+    println!(
+        "attachment Hessian vs differences of their gradient: {:e}",
+        error / scale
+    );
+    assert!(
+        scale > 0.0 && error / scale <= 1e-8,
+        "relative error {:e}",
+        error / scale
+    );
+}
+
+#[test]
+fn a_product_with_several_columns_equals_the_products_column_by_column() {
+    // The multi-column product (J_d's three right-hand sides) against the single-column one
+    // that the test above checks against differences of the gradient.
+    let (mesh, sim, p) = coupled_box();
+    let (pattern, matrix) = sim.hessian(mesh.vertices(), &p, Curvature::Exact).unwrap();
+    let n = pattern.n_dofs();
+    let columns: Vec<f64> = (0..3 * n).map(|i| ((i * 37) % 11) as f64 - 5.0).collect();
+    let mut together = vec![0.0; 3 * n];
+    matrix.multiply(pattern, &columns, &mut together);
+    for c in 0..3 {
+        let mut alone = vec![0.0; n];
+        matrix.multiply(pattern, &columns[c * n..(c + 1) * n], &mut alone);
+        assert_eq!(&together[c * n..(c + 1) * n], &alone[..], "column {c}");
+    }
 }
 
 #[test]

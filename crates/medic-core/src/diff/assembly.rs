@@ -84,7 +84,7 @@ impl HessianMatrix {
         for (vertices, weights) in attachments.map_or(&[][..], Attachments::hessian_weights) {
             for (i, &a) in vertices.iter().enumerate() {
                 for (j, &b) in vertices.iter().enumerate() {
-                    pattern.add_block(&mut values, a, b, &(Matrix3::identity() * weights[i][j]));
+                    pattern.add_scaled_identity(&mut values, a, b, weights[i][j]);
                 }
             }
         }
@@ -142,20 +142,39 @@ impl HessianMatrix {
         SparseColMatRef::new(pattern.symbolic().as_ref(), &self.values)
     }
 
-    /// Y = H̃ X for the k columns of `x` (n × k, column-major), one column at a time, rows in
-    /// parallel.
+    /// Y = H̃ X for the k columns of `x` (n × k, column-major), rows in parallel, all columns
+    /// in one pass over the matrix (the product is memory-bound: J_d's three columns cost
+    /// little more than one).
     pub fn multiply(&self, pattern: &HessianPattern, x: &[f64], y: &mut [f64]) {
         let n = pattern.n_dofs();
+        let k = x.len() / n;
         let (row_ptr, slot, col) = (&pattern.full_row_ptr, &pattern.full_slot, &pattern.full_col);
-        for (x, y) in x.chunks_exact(n).zip(y.chunks_exact_mut(n)) {
+        let row_product = |row: usize, out: &mut [f64]| {
+            out.fill(0.0);
+            for e in row_ptr[row]..row_ptr[row + 1] {
+                let (value, c) = (self.values[slot[e] as usize], col[e] as usize);
+                for (j, o) in out.iter_mut().enumerate() {
+                    *o += value * x[j * n + c];
+                }
+            }
+        };
+        if k == 1 {
             y.par_iter_mut()
                 .with_min_len(ROWS_PER_TASK)
                 .enumerate()
-                .for_each(|(row, out)| {
-                    *out = (row_ptr[row]..row_ptr[row + 1])
-                        .map(|e| self.values[slot[e] as usize] * x[col[e] as usize])
-                        .sum();
-                });
+                .for_each(|(row, out)| row_product(row, std::slice::from_mut(out)));
+            return;
+        }
+        let mut by_rows = vec![0.0; n * k];
+        by_rows
+            .par_chunks_mut(k)
+            .with_min_len(ROWS_PER_TASK)
+            .enumerate()
+            .for_each(|(row, out)| row_product(row, out));
+        for (row, values) in by_rows.chunks_exact(k).enumerate() {
+            for (j, &value) in values.iter().enumerate() {
+                y[j * n + row] = value;
+            }
         }
     }
 

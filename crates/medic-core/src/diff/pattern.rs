@@ -2,7 +2,6 @@
 //! compressed columns) and its symbolic Cholesky, built once per mesh and attachment; coupled
 //! vertices keep their rows (set to identity at assembly) so every coupling reuses it.
 use faer::sparse::SymbolicSparseColMat;
-use nalgebra::Matrix3;
 
 use super::SupernodalSymbolic;
 use crate::dynamics::SolverError;
@@ -186,13 +185,17 @@ impl HessianPattern {
         self.symbolic.row_idx().len()
     }
 
-    /// Adds the lower-triangle entries of `block` (rows of vertex a, columns of vertex b) to
-    /// `values`; entries in the upper triangle or on fixed vertices are skipped, so adding both
-    /// (a, b) and (b, a) of a symmetric term fills its lower triangle once.
-    pub(super) fn add_block(&self, values: &mut [f64], a: usize, b: usize, block: &Matrix3<f64>) {
-        for (entry, &slot) in self.block_slots(a, b).iter().enumerate() {
-            if slot != NO_SLOT {
-                values[slot as usize] += block[(entry / 3, entry % 3)];
+    /// Adds w I to the block (rows of vertex a, columns of vertex b) of `values` where it lies
+    /// in the lower triangle (nothing on fixed vertices), so adding both (a, b) and (b, a) of a
+    /// symmetric term fills its lower triangle once. Only the three diagonal entries are looked
+    /// up (an attachment's Hessian blocks are multiples of I).
+    pub(super) fn add_scaled_identity(&self, values: &mut [f64], a: usize, b: usize, w: f64) {
+        let (Some(ra), Some(cb)) = (self.vertex_block[a], self.vertex_block[b]) else {
+            return;
+        };
+        if ra >= cb {
+            for r in 0..3 {
+                values[self.slot(3 * ra + r, 3 * cb + r)] += w;
             }
         }
     }

@@ -70,8 +70,9 @@ impl NewtonProblem<'_> {
     }
 }
 
-/// Iterates from `x` (boundary conditions applied) to the residual tolerance or the cap;
-/// returns the report and the total energy (J) at the start and at the end.
+/// Iterates from `x` (boundary conditions applied; `rotations` = polar(A_t(x)), as the caller's
+/// start leaves them) to the residual tolerance or the cap; returns the report and the total
+/// energy (J) at the start and at the end.
 ///
 /// # Errors
 /// [`SolverError::NotPositiveDefinite`] if the projected Hessian cannot be factored.
@@ -91,7 +92,6 @@ pub(super) fn solve(
     } = *problem;
     let start = Instant::now();
     let mut report = SolveReport::new(Method::Newton);
-    energy.update_rotations(x, rotations);
     let mut gradient = problem.gradient(x, rotations);
     let mut residual = problem.residual(&gradient);
     let mut energy_now = problem.value(x, rotations);

@@ -339,23 +339,23 @@ impl Simulator {
 
     /// The boundary conditions for `p` imposed on `x_prev`, replaced by the first-order
     /// prediction x_prev + J_d (p − p_prev) when the last J_d was taken at `x_prev` and the
-    /// prediction has the lower energy; the rotations of the chosen start become the solve's
-    /// warm start.
+    /// prediction has the lower energy; the rotations become polar(A_t) of the chosen start
+    /// (Newton starts from them; XPBD as warm starts).
     fn start(
         &mut self,
         x_prev: &[Vector3<f64>],
         p: &Vector3<f64>,
     ) -> Result<Vec<Vector3<f64>>, SolverError> {
         let x = self.constrained(x_prev, p)?;
+        let plain = self.rotations_at(&x);
         if let Some(predicted) = self.predicted_start(x_prev, p) {
             let rotations = self.rotations_at(&predicted);
-            let plain = self.rotations_at(&x);
             if self.energy.value(&predicted, &rotations) < self.energy.value(&x, &plain) {
                 self.rotations = rotations;
                 return Ok(predicted);
             }
-            self.rotations = plain;
         }
+        self.rotations = plain;
         Ok(x)
     }
 

@@ -92,7 +92,7 @@ impl Attachments {
 /// [`Attachments::hessian_weights`] of `terms`.
 fn grouped_weights(terms: &[Attachment]) -> Vec<([usize; 3], [[f64; 3]; 3])> {
     let mut order: Vec<usize> = (0..terms.len()).collect();
-    order.sort_by_key(|&t| terms[t].vertices);
+    order.sort_unstable_by_key(|&t| (terms[t].vertices, t));
     let mut grouped: Vec<([usize; 3], [[f64; 3]; 3])> = Vec::new();
     for t in order {
         let term = &terms[t];
