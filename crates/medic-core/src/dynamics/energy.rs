@@ -128,40 +128,45 @@ impl ElasticEnergy {
         edges.iter().sum::<f64>() + tets.iter().sum::<f64>()
     }
 
-    /// ∂E/∂x_v (N).
-    pub fn vertex_gradient(
+    /// ∂E/∂x_v (N) with the rotations held as their `rest_forces`
+    /// ([`ElasticEnergy::rest_forces`]): per edge at v its distance gradient and shape-matching
+    /// term, minus v's rest forces — the same sums as [`ElasticEnergy::vertex_step`]'s.
+    fn vertex_gradient(
         &self,
         x: &[Vector3<f64>],
-        rotations: &[Matrix3<f64>],
+        rest_forces: &[[Vector3<f64>; 4]],
         v: usize,
     ) -> Vector3<f64> {
-        let mut g = self.shape_gradient(v, |t, local| {
-            self.shape.gradient(x, t, &rotations[t], local)
-        });
+        let mut g = -self.rest_force_sum(rest_forces, v);
         for &(e, sign) in self.adjacency.edges(v) {
-            g += self.distance.gradient(x, e) * sign;
+            g += self.distance.gradient(x, e) * sign + self.shape_edge_term(x, e, sign);
         }
         g
     }
 
-    /// The shape-matching part of ∂E/∂x_v (N): Σ over v's tets of `term(t, local)`.
-    fn shape_gradient(
-        &self,
-        v: usize,
-        term: impl Fn(usize, usize) -> Vector3<f64>,
-    ) -> Vector3<f64> {
+    /// Σ over v's tets of k_t R_t q_{t,v} (N): the rest forces acting at v.
+    fn rest_force_sum(&self, rest_forces: &[[Vector3<f64>; 4]], v: usize) -> Vector3<f64> {
         self.adjacency
             .tets(v)
             .iter()
-            .map(|&(t, local)| term(t, local))
+            .map(|&(t, local)| rest_forces[t][local])
             .sum()
+    }
+
+    /// The shape-matching gradient's part along edge e = (i, j) at its `sign` end:
+    /// w_e (x_v − x_u), with x_v − x_u = sign · (x_i − x_j) (see `shape_edge_weight`).
+    #[inline]
+    fn shape_edge_term(&self, x: &[Vector3<f64>], e: usize, sign: f64) -> Vector3<f64> {
+        let [i, j] = self.distance.edges[e];
+        (x[i] - x[j]) * (sign * self.shape_edge_weight[e])
     }
 
     /// ∂E/∂x (N), one row per vertex (all vertices, constrained ones included).
     pub fn gradient(&self, x: &[Vector3<f64>], rotations: &[Matrix3<f64>]) -> Vec<Vector3<f64>> {
+        let rest_forces = self.rest_forces(rotations);
         (0..x.len())
             .into_par_iter()
-            .map(|v| self.vertex_gradient(x, rotations, v))
+            .map(|v| self.vertex_gradient(x, &rest_forces, v))
             .collect()
     }
 
@@ -169,8 +174,8 @@ impl ElasticEnergy {
     /// 3×3 block of [`DistanceConstraints::hessian_block`] (projected) and
     /// [`ShapeMatchingConstraints::vertex_block`], and the gradient ∂E/∂x_v (N) it came from,
     /// with the rotations held as their `rest_forces` ([`ElasticEnergy::rest_forces`]). The
-    /// shape-matching part is summed over v's edges (see `shape_edge_weight`) and equals
-    /// [`ElasticEnergy::vertex_gradient`]'s to rounding.
+    /// shape-matching part is summed over v's edges (see `shape_edge_weight`), as in
+    /// [`ElasticEnergy::gradient`].
     pub fn vertex_step(
         &self,
         x: &[Vector3<f64>],
@@ -178,12 +183,10 @@ impl ElasticEnergy {
         v: usize,
     ) -> (Vector3<f64>, Vector3<f64>) {
         let mut block = Matrix3::identity() * self.shape_block[v];
-        let mut g = -self.shape_gradient(v, |t, local| rest_forces[t][local]);
+        let mut g = -self.rest_force_sum(rest_forces, v);
         for &(e, sign) in self.adjacency.edges(v) {
             let (edge_gradient, edge_block) = self.distance.gradient_and_block(x, e, true);
-            // x_v − x_u = sign · (x_i − x_j) for the edge (i, j).
-            let [i, j] = self.distance.edges[e];
-            g += edge_gradient * sign + (x[i] - x[j]) * (sign * self.shape_edge_weight[e]);
+            g += edge_gradient * sign + self.shape_edge_term(x, e, sign);
             block += edge_block;
         }
         let regularised = |b: Matrix3<f64>| b + Matrix3::identity() * (1e-9 * b.trace() / 3.0);
@@ -196,9 +199,10 @@ impl ElasticEnergy {
 
     /// max_v |∂E/∂x_v| / F over the vertices `free` (0 when there are none).
     pub fn residual(&self, x: &[Vector3<f64>], rotations: &[Matrix3<f64>], free: &[usize]) -> f64 {
+        let rest_forces = self.rest_forces(rotations);
         free.par_iter()
             .with_min_len(128)
-            .map(|&v| self.vertex_gradient(x, rotations, v).norm())
+            .map(|&v| self.vertex_gradient(x, &rest_forces, v).norm())
             .reduce(|| 0.0, f64::max)
             / self.characteristic_force
     }

@@ -291,14 +291,18 @@ impl Simulator {
             )
             .into());
         }
-        let mut x = self.start(x_prev, p)?;
+        // The cloud's KD-tree (one thread) is built while the start is computed.
+        let (index, start) = rayon::join(
+            || CloudIndex::new(&observation.points),
+            || self.start(x_prev, p),
+        );
+        let mut x = start?;
         let mut registration = RegistrationReport {
             dropped_points: observation.dropped,
             ..RegistrationReport::default()
         };
         let sample_stiffness =
             observation.weight * self.energy.characteristic_force() / self.mesh.mean_edge_length();
-        let index = CloudIndex::new(&observation.points);
         let mut last = None;
         for _ in 0..observation.max_outer_iterations {
             let Some(index) = &index else { break };

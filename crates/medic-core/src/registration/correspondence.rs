@@ -94,19 +94,25 @@ pub fn chamfer_attachments(
     let close = |a: &Vector3<f64>, b: &Vector3<f64>| {
         observation.max_distance.is_none_or(|d| (a - b).norm() <= d)
     };
-    // Queries in parallel, collected in input order (the same terms for any thread count).
-    let model_to_cloud: Vec<([usize; 3], [f64; 3], Vector3<f64>)> = visible
-        .par_iter()
-        .with_min_len(QUERIES_PER_TASK / FACE_SAMPLES.len())
-        .flat_map_iter(|face| {
-            FACE_SAMPLES.into_iter().filter_map(|barycentric| {
-                let sample: Vector3<f64> = (0..3).map(|i| x[face[i]] * barycentric[i]).sum();
-                let target = index.nearest(&sample);
-                close(&sample, &target).then_some((*face, barycentric, target))
-            })
-        })
-        .collect();
-    let surface = visible_surface(x, &visible);
+    // Queries in parallel, collected in input order (the same terms for any thread count);
+    // the visible surface's BVH (one thread) is built meanwhile.
+    let (model_to_cloud, surface) = rayon::join(
+        || -> Vec<([usize; 3], [f64; 3], Vector3<f64>)> {
+            visible
+                .par_iter()
+                .with_min_len(QUERIES_PER_TASK / FACE_SAMPLES.len())
+                .flat_map_iter(|face| {
+                    FACE_SAMPLES.into_iter().filter_map(|barycentric| {
+                        let sample: Vector3<f64> =
+                            (0..3).map(|i| x[face[i]] * barycentric[i]).sum();
+                        let target = index.nearest(&sample);
+                        close(&sample, &target).then_some((*face, barycentric, target))
+                    })
+                })
+                .collect()
+        },
+        || visible_surface(x, &visible),
+    );
     let cloud_to_model: Vec<([usize; 3], [f64; 3], Vector3<f64>)> = index
         .points
         .par_iter()

@@ -99,19 +99,6 @@ impl ShapeMatchingConstraints {
         0.5 * self.stiffness[t] * sum
     }
 
-    /// ∂E_t/∂x_i = k_t C_{t,i} (N) for local vertex `local`.
-    pub fn gradient(
-        &self,
-        x: &[Vector3<f64>],
-        t: usize,
-        rotation: &Matrix3<f64>,
-        local: usize,
-    ) -> Vector3<f64> {
-        let tet = &self.tets[t];
-        (x[tet[local]] - centroid(x, tet) - rotation * self.rest_offsets[t][local])
-            * self.stiffness[t]
-    }
-
     /// k_t R_t q_{t,i} (N) for the tet's four vertices: the pull of the rotated rest shape, the
     /// part of ∂E_t/∂x_i that does not depend on x while R_t is held.
     pub fn rest_forces(&self, t: usize, rotation: &Matrix3<f64>) -> [Vector3<f64>; 4] {
