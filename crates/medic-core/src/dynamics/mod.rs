@@ -12,6 +12,7 @@ mod newton;
 mod params;
 mod polar;
 mod simulator;
+mod symmetric_eigen;
 mod xpbd;
 
 pub use boundary::Boundary;

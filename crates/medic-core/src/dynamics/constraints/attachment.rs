@@ -91,10 +91,15 @@ impl Attachments {
 
 /// [`Attachments::hessian_weights`] of `terms`.
 fn grouped_weights(terms: &[Attachment]) -> Vec<([usize; 3], [[f64; 3]; 3])> {
-    let mut order: Vec<usize> = (0..terms.len()).collect();
-    order.sort_unstable_by_key(|&t| (terms[t].vertices, t));
+    // Sorted as contiguous (triple, index) keys: the terms' order within a triple is kept.
+    let mut order: Vec<([usize; 3], usize)> = terms
+        .iter()
+        .enumerate()
+        .map(|(t, term)| (term.vertices, t))
+        .collect();
+    order.sort_unstable();
     let mut grouped: Vec<([usize; 3], [[f64; 3]; 3])> = Vec::new();
-    for t in order {
+    for (_, t) in order {
         let term = &terms[t];
         if grouped.last().is_none_or(|(v, _)| *v != term.vertices) {
             grouped.push((term.vertices, [[0.0; 3]; 3]));

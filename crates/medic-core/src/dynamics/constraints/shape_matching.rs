@@ -8,6 +8,7 @@
 //! ∂²E_t/∂x_i∂x_j = k_t [(δ_ij − ¼) I − P_i G⁻¹ P_jᵀ], P_i = R [q_i]×.
 use nalgebra::{Matrix3, Vector3};
 
+use super::super::symmetric_eigen::symmetric_eigen;
 use super::super::{polar_rotation, polar_rotation_step};
 use crate::mesh::TetMesh;
 
@@ -168,12 +169,9 @@ fn projected_curvature(g: &Matrix3<f64>, q: &[Vector3<f64>; 4]) -> Matrix3<f64> 
     let Some(l_inv) = g.cholesky().and_then(|l| l.l().try_inverse()) else {
         return Matrix3::zeros();
     };
-    let m = l_inv * c * l_inv.transpose();
-    let inner = m.symmetric_eigen();
-    let clamp = inner
-        .eigenvalues
-        .map(|l| if l > 1.0 { 1.0 / l } else { 1.0 });
-    let w = l_inv.transpose() * inner.eigenvectors;
+    let (eigenvalues, eigenvectors) = symmetric_eigen(&(l_inv * c * l_inv.transpose()));
+    let clamp = eigenvalues.map(|l| if l > 1.0 { 1.0 / l } else { 1.0 });
+    let w = l_inv.transpose() * eigenvectors;
     w * Matrix3::from_diagonal(&clamp) * w.transpose()
 }
 
