@@ -121,6 +121,8 @@ class AssistantParams:
     contact_radius: float | None = None
     cell: float = 0.005
     fine_cell: float = 0.0015
+    """Reconstruction cell (m) across the target: 2.5 or 3.5 mm take the reconstructed P1
+    model's control iteration from 77 to 45 or 38 ms but lower P1's ρ (docs/decisions.md)."""
     fine_width: float = 0.012
     distance_modulus: float = 5e3
     shape_modulus: float = 5e3
