@@ -39,6 +39,46 @@ fn finite_difference_jacobian(
     jacobian
 }
 
+/// The largest |column of `matrix` − central difference (step `h`) of `gradient`| over the
+/// free DOFs, relative to the largest |entry| met (0 when all are 0).
+fn relative_error_to_gradient_differences(
+    pattern: &HessianPattern,
+    matrix: &HessianMatrix,
+    x: &[Vector3<f64>],
+    fixed: &[usize],
+    h: f64,
+    gradient: impl Fn(&[Vector3<f64>]) -> Vec<Vector3<f64>>,
+) -> f64 {
+    let n = pattern.n_dofs();
+    let (mut error, mut scale) = (0.0f64, 0.0f64);
+    let (mut unit, mut column) = (vec![0.0; n], vec![0.0; n]);
+    for v in (0..x.len()).filter(|v| !fixed.contains(v)) {
+        let b = pattern.vertex_block(v).unwrap();
+        for k in 0..3 {
+            unit.fill(0.0);
+            unit[3 * b + k] = 1.0;
+            matrix.multiply(pattern, &unit, &mut column);
+            let (mut plus, mut minus) = (x.to_vec(), x.to_vec());
+            plus[v][k] += h;
+            minus[v][k] -= h;
+            let (gp, gm) = (gradient(&plus), gradient(&minus));
+            for u in (0..x.len()).filter(|u| !fixed.contains(u)) {
+                let bu = pattern.vertex_block(u).unwrap();
+                for l in 0..3 {
+                    let numeric = (gp[u][l] - gm[u][l]) / (2.0 * h);
+                    error = error.max((numeric - column[3 * bu + l]).abs());
+                    scale = scale.max(column[3 * bu + l].abs());
+                }
+            }
+        }
+    }
+    if scale == 0.0 {
+        0.0
+    } else {
+        error / scale
+    }
+}
+
 #[test]
 fn exact_hessian_matches_differences_of_the_gradient() {
     let (mesh, fixed) = box_scene();
@@ -77,41 +117,11 @@ fn exact_hessian_matches_differences_of_the_gradient() {
         &nothing,
         Curvature::Exact,
     );
-    let n = pattern.n_dofs();
-    let h = 1e-7;
-    let (mut error, mut scale) = (0.0f64, 0.0f64);
-    let mut unit = vec![0.0; n];
-    let mut column = vec![0.0; n];
-    for v in (0..x.len()).filter(|v| !fixed.contains(v)) {
-        let b = pattern.vertex_block(v).unwrap();
-        for k in 0..3 {
-            unit.fill(0.0);
-            unit[3 * b + k] = 1.0;
-            matrix.multiply(&pattern, &unit, &mut column);
-            let (mut plus, mut minus) = (x.clone(), x.clone());
-            plus[v][k] += h;
-            minus[v][k] -= h;
-            let gp = energy.gradient(&plus, &rotations_at(&plus));
-            let gm = energy.gradient(&minus, &rotations_at(&minus));
-            for u in (0..x.len()).filter(|u| !fixed.contains(u)) {
-                let bu = pattern.vertex_block(u).unwrap();
-                for l in 0..3 {
-                    let numeric = (gp[u][l] - gm[u][l]) / (2.0 * h);
-                    error = error.max((numeric - column[3 * bu + l]).abs());
-                    scale = scale.max(column[3 * bu + l].abs());
-                }
-            }
-        }
-    }
-    println!(
-        "exact Hessian vs differences of the gradient: {:e}",
-        error / scale
-    );
-    assert!(
-        error / scale <= 1e-6,
-        "relative Hessian error {:e}",
-        error / scale
-    );
+    let error = relative_error_to_gradient_differences(&pattern, &matrix, &x, &fixed, 1e-7, |x| {
+        energy.gradient(x, &rotations_at(x))
+    });
+    println!("exact Hessian vs differences of the gradient: {error:e}");
+    assert!(error <= 1e-6, "relative Hessian error {error:e}");
 }
 
 #[test]
@@ -168,37 +178,12 @@ fn attachment_terms_add_their_hessian_to_the_lower_triangle() {
         attachments.add_gradient(x, &mut g);
         g
     };
-    let n = pattern.n_dofs();
-    let (h, mut error, mut scale) = (1e-6, 0.0f64, 0.0f64);
-    let (mut unit, mut column) = (vec![0.0; n], vec![0.0; n]);
-    for v in (0..x.len()).filter(|v| !fixed.contains(v)) {
-        let b = pattern.vertex_block(v).unwrap();
-        for k in 0..3 {
-            unit.fill(0.0);
-            unit[3 * b + k] = 1.0;
-            difference.multiply(&pattern, &unit, &mut column);
-            let (mut plus, mut minus) = (x.clone(), x.clone());
-            plus[v][k] += h;
-            minus[v][k] -= h;
-            let (gp, gm) = (gradient(&plus), gradient(&minus));
-            for u in (0..x.len()).filter(|u| !fixed.contains(u)) {
-                let bu = pattern.vertex_block(u).unwrap();
-                for l in 0..3 {
-                    let numeric = (gp[u][l] - gm[u][l]) / (2.0 * h);
-                    error = error.max((numeric - column[3 * bu + l]).abs());
-                    scale = scale.max(column[3 * bu + l].abs());
-                }
-            }
-        }
-    }
-    println!(
-        "attachment Hessian vs differences of their gradient: {:e}",
-        error / scale
-    );
+    let error =
+        relative_error_to_gradient_differences(&pattern, &difference, &x, &fixed, 1e-6, gradient);
+    println!("attachment Hessian vs differences of their gradient: {error:e}");
     assert!(
-        scale > 0.0 && error / scale <= 1e-8,
-        "relative error {:e}",
-        error / scale
+        difference.values.iter().any(|&v| v != 0.0) && error <= 1e-8,
+        "relative error {error:e}"
     );
 }
 
