@@ -83,11 +83,22 @@ def solve(case: Case, *, quick: bool, repeats: int) -> list[Row]:
 
 
 def _xpbd_iteration_ms(case: Case, repeats: int) -> float:
-    def solve_for(iterations: int) -> float:
-        sim = case.simulator("xpbd", max_iterations=iterations, tolerance=1e-300)
-        return median_ms(lambda: sim.solve(case.x, case.p + STEP), repeats)
+    """Our XPBD iteration (ms), measured as the peer's: the median over ``repeats`` of the slope
+    of solve time between XPBD_ITERATIONS and twice as many, the two solves run back to back so
+    that both see the same machine load."""
 
-    return (solve_for(2 * XPBD_ITERATIONS) - solve_for(XPBD_ITERATIONS)) / XPBD_ITERATIONS
+    def seconds(sim: medic.Simulator) -> float:
+        start = time.perf_counter()
+        sim.solve(case.x, case.p + STEP)
+        return time.perf_counter() - start
+
+    short, long = (
+        case.simulator("xpbd", max_iterations=n, tolerance=1e-300)
+        for n in (XPBD_ITERATIONS, 2 * XPBD_ITERATIONS)
+    )
+    seconds(short), seconds(long)  # warm-up
+    slopes = [(seconds(long) - seconds(short)) / XPBD_ITERATIONS for _ in range(repeats)]
+    return float(np.median(slopes) * 1e3)
 
 
 def jacobian(case: Case, *, quick: bool, repeats: int) -> list[Row]:
