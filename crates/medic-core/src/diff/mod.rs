@@ -10,6 +10,7 @@ mod pattern;
 mod reuse;
 mod selected_inverse;
 mod supernodal;
+mod tree_cholesky;
 mod trust_region;
 
 pub use assembly::{Curvature, HessianMatrix};

@@ -1,12 +1,12 @@
-//! A supernodal sparse Cholesky L Lᵀ = P A Pᵀ (faer, AMD ordering, supernodal structure forced)
-//! whose factor — structure and values — is exposed for selected inversion (DESIGN.md §3 "Many
-//! candidate faces"). The numeric factorization and the solves run sequentially inside, so the
-//! factor is bit-for-bit the same whatever the rayon pool; callers parallelise around it.
+//! A supernodal sparse Cholesky L Lᵀ = P A Pᵀ (faer's symbolic analysis: AMD ordering,
+//! supernodal structure forced) whose factor — structure and values — is exposed for selected
+//! inversion (DESIGN.md §3 "Many candidate faces"). The numeric factorization factors the
+//! branches of the elimination tree in parallel ([`super::tree_cholesky`]) and the solves run
+//! sequentially (faer); the factor is bit-for-bit the same whatever the rayon pool.
 use std::borrow::Cow;
 use std::sync::Arc;
 
 use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymbolicCholeskyRaw, SymmetricOrdering,
@@ -15,6 +15,7 @@ use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
+use super::tree_cholesky::{self, TreeSchedule};
 use crate::dynamics::SolverError;
 
 /// The symbolic analysis of a symmetric pattern: fill-reducing permutation (AMD) and the
@@ -24,7 +25,8 @@ use crate::dynamics::SolverError;
 pub struct SupernodalSymbolic {
     inner: Arc<SymbolicCholesky<usize>>,
     /// Supernode of every (permuted) column.
-    column_supernode: Vec<usize>,
+    column_supernode: Arc<Vec<usize>>,
+    schedule: Arc<TreeSchedule>,
 }
 
 /// The supernodal structure of L: supernode s owns the permuted columns `begin(s)..end(s)` and
@@ -105,9 +107,19 @@ impl SupernodalSymbolic {
         for s in 0..raw.n_supernodes() {
             column_supernode[raw.supernode_begin()[s]..raw.supernode_end()[s]].fill(s);
         }
+        let inverse = match inner.perm() {
+            Some(perm) => perm.arrays().1.to_vec(),
+            None => (0..raw.nrows()).collect(),
+        };
+        let layout = SupernodeLayout {
+            symbolic: raw,
+            column_supernode: &column_supernode,
+        };
+        let schedule = TreeSchedule::new(layout, pattern, &inverse);
         Ok(Self {
             inner: Arc::new(inner),
-            column_supernode,
+            column_supernode: Arc::new(column_supernode),
+            schedule: Arc::new(schedule),
         })
     }
 
@@ -148,7 +160,17 @@ impl SupernodalSymbolic {
 
 /// A scalar the numeric factor can be stored in: f64 for direct solves and selected
 /// inversion, f32 for a preconditioner (half the memory traffic, twice the SIMD lanes).
-pub trait FactorScalar: faer::traits::ComplexField + Copy + Default {
+pub trait FactorScalar:
+    faer::traits::ComplexField
+    + Copy
+    + Default
+    + Send
+    + Sync
+    + std::ops::AddAssign
+    + std::ops::SubAssign
+{
+    /// 1 in this type.
+    const ONE: Self;
     /// `values` in this type: borrowed for f64 (no copy), rounded otherwise.
     fn from_f64s(values: &[f64]) -> Cow<'_, [Self]>;
     /// Runs `f` on `values` in this type (in place for f64) and stores the result in `values`.
@@ -156,6 +178,7 @@ pub trait FactorScalar: faer::traits::ComplexField + Copy + Default {
 }
 
 impl FactorScalar for f64 {
+    const ONE: Self = 1.0;
     fn from_f64s(values: &[f64]) -> Cow<'_, [Self]> {
         Cow::Borrowed(values)
     }
@@ -165,6 +188,7 @@ impl FactorScalar for f64 {
 }
 
 impl FactorScalar for f32 {
+    const ONE: Self = 1.0;
     #[allow(clippy::cast_possible_truncation)] // rounding to f32 is the point
     fn from_f64s(values: &[f64]) -> Cow<'_, [Self]> {
         Cow::Owned(values.iter().map(|&v| v as f32).collect())
@@ -186,8 +210,8 @@ pub struct SupernodalCholesky<T = f64> {
 }
 
 impl<T: FactorScalar> SupernodalCholesky<T> {
-    /// Factors `matrix` (lower triangle, the pattern `symbolic` was built from), sequentially,
-    /// after rounding its values to `T`.
+    /// Factors `matrix` (lower triangle, the pattern `symbolic` was built from) after rounding
+    /// its values to `T`.
     ///
     /// # Errors
     /// [`SolverError::NotPositiveDefinite`] when a pivot is not positive (in `T`);
@@ -196,33 +220,22 @@ impl<T: FactorScalar> SupernodalCholesky<T> {
         symbolic: &SupernodalSymbolic,
         matrix: SparseColMatRef<'_, usize, f64>,
     ) -> Result<Self, SolverError> {
-        if matrix.nrows() != symbolic.n() || matrix.ncols() != symbolic.n() {
+        if matrix.nrows() != symbolic.n()
+            || matrix.ncols() != symbolic.n()
+            || matrix.val().len() != symbolic.schedule.n_entries()
+        {
             return Err(SolverError::InvalidInput(format!(
-                "matrix is {} x {}, the symbolic analysis is for {}",
+                "matrix is {} x {} with {} entries, the symbolic analysis is for {} x {} with {}",
                 matrix.nrows(),
                 matrix.ncols(),
-                symbolic.n()
+                matrix.val().len(),
+                symbolic.n(),
+                symbolic.n(),
+                symbolic.schedule.n_entries()
             )));
         }
         let rounded = T::from_f64s(matrix.val());
-        let matrix = SparseColMatRef::new(matrix.symbolic(), &rounded);
-        let inner = &symbolic.inner;
-        let mut values = vec![T::default(); inner.len_val()];
-        let mut buffer =
-            MemBuffer::new(inner.factorize_numeric_llt_scratch::<T>(Par::Seq, Default::default()));
-        inner
-            .factorize_numeric_llt(
-                &mut values,
-                matrix,
-                Side::Lower,
-                LltRegularization::default(),
-                Par::Seq,
-                MemStack::new(&mut buffer),
-                Default::default(),
-            )
-            .map_err(|e| {
-                SolverError::NotPositiveDefinite(format!("supernodal Cholesky failed: {e:?}"))
-            })?;
+        let values = tree_cholesky::factorize(symbolic.layout(), &symbolic.schedule, &rounded)?;
         Ok(Self {
             symbolic: symbolic.clone(),
             values,
@@ -336,6 +349,74 @@ pub(super) mod tests {
         assert!((0..n).all(|i| inverse[forward[i]] == i));
         let layout = symbolic.layout();
         assert_eq!(layout.end(layout.len() - 1), n);
+    }
+
+    /// faer's own (sequential, left-looking) numeric factorization on the same symbolic
+    /// structure: the reference for ours.
+    fn faer_factor(symbolic: &SupernodalSymbolic, a: &SparseColMat<usize, f64>) -> Vec<f64> {
+        use faer::linalg::cholesky::llt::factor::LltRegularization;
+        let inner = &symbolic.inner;
+        let mut values = vec![0.0; inner.len_val()];
+        let scratch = inner.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default());
+        inner
+            .factorize_numeric_llt(
+                &mut values,
+                a.as_ref(),
+                Side::Lower,
+                LltRegularization::default(),
+                Par::Seq,
+                MemStack::new(&mut MemBuffer::new(scratch)),
+                Default::default(),
+            )
+            .unwrap();
+        values
+    }
+
+    #[test]
+    fn tree_factorization_matches_faer_and_is_the_same_for_any_thread_count() {
+        let a = grid_matrix(14, 13, 12);
+        let symbolic = SupernodalSymbolic::new(a.symbolic()).unwrap();
+        let layout = symbolic.layout();
+        // The wide-supernode path (columns updated side by side) is exercised.
+        assert!((0..layout.len()).any(
+            |s| layout.end(s) - layout.begin(s) >= super::tree_cholesky::DENSE_PARALLEL_COLUMNS
+        ));
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                SupernodalCholesky::<f64>::new(&symbolic, a.as_ref())
+                    .unwrap()
+                    .values
+            })
+        };
+        let (one, two) = (run(1), run(2));
+        assert!(one
+            .iter()
+            .zip(&two)
+            .all(|(x, y)| x.to_bits() == y.to_bits()));
+        let reference = faer_factor(&symbolic, &a);
+        let scale = reference.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let error = one
+            .iter()
+            .zip(&reference)
+            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+        println!(
+            "tree vs faer factor: max |ΔL| / max |L| = {:e}",
+            error / scale
+        );
+        assert!(error <= 1e-13 * scale, "{:e}", error / scale);
+    }
+
+    #[test]
+    fn a_matrix_of_another_pattern_is_refused() {
+        let a = grid_matrix(4, 4, 2);
+        let b = grid_matrix(4, 4, 3);
+        let symbolic = SupernodalSymbolic::new(a.symbolic()).unwrap();
+        let err = SupernodalCholesky::<f64>::new(&symbolic, b.as_ref()).unwrap_err();
+        assert!(matches!(err, SolverError::InvalidInput(_)));
     }
 
     #[test]
