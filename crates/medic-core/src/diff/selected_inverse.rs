@@ -286,7 +286,7 @@ fn gather_ancestors(
 
 #[cfg(test)]
 mod tests {
-    use super::super::supernodal::tests::{dense, grid_matrix};
+    use super::super::supernodal::tests::{dense, grid_matrix, on_threads};
     use super::super::SupernodalSymbolic;
     use super::*;
 
@@ -339,11 +339,7 @@ mod tests {
             p * p * (layout.end(s) - layout.begin(s)) >= SPLIT_FLOPS && p > CHUNK_ROWS
         }));
         let run = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            pool.install(|| {
+            on_threads(threads, || {
                 let factor = SupernodalCholesky::<f64>::new(&symbolic, a.as_ref()).unwrap();
                 let z = SelectedInverse::new(factor);
                 z.blocks.concat()

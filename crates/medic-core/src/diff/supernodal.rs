@@ -351,6 +351,15 @@ pub(super) mod tests {
         assert_eq!(layout.end(layout.len() - 1), n);
     }
 
+    /// `f()` on a rayon pool of `threads` threads.
+    pub(crate) fn on_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(f)
+    }
+
     /// faer's own (sequential, left-looking) numeric factorization on the same symbolic
     /// structure: the reference for ours.
     fn faer_factor(symbolic: &SupernodalSymbolic, a: &SparseColMat<usize, f64>) -> Vec<f64> {
@@ -382,11 +391,7 @@ pub(super) mod tests {
             |s| layout.end(s) - layout.begin(s) >= super::tree_cholesky::DENSE_PARALLEL_COLUMNS
         ));
         let run = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            pool.install(|| {
+            on_threads(threads, || {
                 SupernodalCholesky::<f64>::new(&symbolic, a.as_ref())
                     .unwrap()
                     .values
