@@ -1,8 +1,9 @@
 //! A numeric sparse Cholesky of an assembled Hessian, reusing the pattern's symbolic analysis:
 //! in f64 for direct solves, or in f32 as a CG preconditioner (DESIGN.md §3 "Cost": 1.3–1.5×
 //! faster to factor, solves to about 1e-6 relative, so CG reaches 1e-6 in one iteration).
-//! It runs sequentially: on this project's 2-core machines faer's parallel supernodal
-//! factorization was slower at the model sizes used (6.7 vs 11.9 ms at 3.4k DOFs).
+//! The numeric factorization factors the elimination tree's branches in parallel
+//! ([`SupernodalCholesky`]); faer's own parallel mode was slower on this project's 2-core
+//! machines at the model sizes used (6.7 vs 11.9 ms at 3.4k DOFs).
 use super::{HessianMatrix, HessianPattern, SupernodalCholesky};
 use crate::dynamics::SolverError;
 
