@@ -43,6 +43,7 @@ bench: $(BIN)/maturin
 	$(BIN)/python benchmarks/perception.py
 	$(BIN)/python benchmarks/control_iteration.py
 	$(BIN)/python benchmarks/solve_tolerance.py
+	$(BIN)/python benchmarks/pause_penalty.py
 
 # cargo fuzz (nightly toolchain, `cargo install cargo-fuzz`): each target of fuzz/ for
 # FUZZ_SECONDS, growing its corpus in fuzz/corpus/<target> (its own target dir: the sanitizer
