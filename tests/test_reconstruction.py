@@ -269,6 +269,9 @@ def test_table_height_layers_and_frames(exact):
     assert np.diff(fit.xs).max() <= 0.0055 and fit.target_column is None
     thin, thin_fixed = medic.reconstruct(exact, layers=2, cell=0.004)
     assert thin.n_vertices == 3 * len(thin_fixed)
+    # layer_cell sets the default instead: 30 mm / 7.5 mm = 4 layers, 5 vertex levels.
+    coarse, coarse_fixed = medic.reconstruct(exact, layer_cell=0.0075)
+    assert coarse.n_vertices == 5 * len(coarse_fixed) == 5 * len(fixed)
     # Points below the table are not tissue.
     below = np.concatenate([exact, exact[:500] * [1.0, 1.0, -1.0]])
     np.testing.assert_allclose(medic.reconstruct(below)[0].vertices, mesh.vertices, atol=2e-6)
@@ -294,6 +297,9 @@ def test_bad_input(exact, band):
         medic.reconstruct(exact, cell=0.0)
     with pytest.raises(medic.ParameterError, match="layers"):
         medic.reconstruct(exact, layers=0)
+    for layer_cell in (0.0, -0.005, np.nan):
+        with pytest.raises(medic.ParameterError, match="layer_cell"):
+            medic.reconstruct(exact, layer_cell=layer_cell)
     with pytest.raises(medic.ParameterError, match="exceeds"):
         medic.reconstruct(exact, cell=0.0005)
     with pytest.raises(medic.ParameterError, match="bending"):

@@ -149,6 +149,7 @@ BAD = [
     ({"params": {"weights": [0, 0, 0]}}, r"\[params\] weights: must not all be 0"),
     ({"phantom": {"depth": 0.03}}, r"\[phantom\] depth: must be < size z"),
     ({"phantom": {"fine_cell": 0.006}}, r"\[phantom\] fine_cell: must be <= cell"),
+    ({"phantom": {"layer_cell": 0.0}}, r"\[phantom\] layer_cell: must be > 0, got 0.0"),
     ({"material": {"distance_modulus": 0, "shape_modulus": 0}}, r"\[material\] .*both 0"),
     ({"dissection": {"q2": [0.04, 0.01, 0.015]}}, r"\[dissection\] q2: must be distinct"),
     ({"method": {"name": "pid"}}, r"\[method\] name: must be one of 'medic', 'no-aps', 'hinge'"),

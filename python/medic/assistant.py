@@ -121,9 +121,16 @@ class AssistantParams:
     contact_radius: float | None = None
     cell: float = 0.005
     fine_cell: float = 0.0015
-    """Reconstruction cell (m) across the target: 2.5 or 3.5 mm take the reconstructed P1
-    model's control iteration from 77 to 45 or 38 ms but lower P1's ρ (docs/decisions.md)."""
-    fine_width: float = 0.012
+    """Reconstruction cell (m) across the target: with 12 mm refined and 5 mm layers, 2.5 or
+    3.5 mm took the reconstructed P1 model's control iteration from 77 to 45 or 38 ms but
+    lowered P1's ρ (docs/decisions.md)."""
+    fine_width: float = 0.010
+    layer_cell: float = 0.0075
+    """The reconstructed model's vertical cell layers number its median height / this (4 on
+    the 30 mm phantoms). With ``fine_width`` 10 mm, against 12 mm and 6 layers (of 5 mm):
+    the reconstructed P1 model's control iteration 29–30 ms instead of 65, ρ of the full
+    method over seeds 0–9 unchanged within its paired 95 % interval on P1–P3
+    (docs/decisions.md)."""
     distance_modulus: float = 5e3
     shape_modulus: float = 5e3
     visibility_stride: int = 4
@@ -271,6 +278,7 @@ class Assistant:
                 target=np.array([q1, q2]),
                 fine_cell=p.fine_cell,
                 fine_width=p.fine_width,
+                layer_cell=p.layer_cell,
             )
         else:
             mesh, fixed = model

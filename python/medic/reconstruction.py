@@ -126,6 +126,7 @@ def reconstruct(
     fine_cell: float = 0.0015,
     fine_width: float = 0.012,
     layers: int | None = None,
+    layer_cell: float | None = None,
     params: HeightfieldParams | None = None,
 ) -> tuple[TetMesh, np.ndarray]:
     """Tet mesh (world frame, m) of the tissue seen as the world point cloud ``points`` (P, 3)
@@ -138,16 +139,20 @@ def reconstruct(
             the horizontal direction of q1 → q2 and refined across it.
         fine_cell: spacing (m) across the target within ``fine_width`` of its line.
         fine_width: distance (m) from the target line, on each side, that is refined.
-        layers: vertical cell layers of every column; None: the median height / ``cell``,
-            rounded (at least 1).
+        layers: vertical cell layers of every column; None: the median height /
+            ``layer_cell``, rounded (at least 1).
+        layer_cell: the vertical spacing (m) that sets the default ``layers``; None: ``cell``.
         params: fit tuning (default :class:`HeightfieldParams`).
 
     Raises:
         PerceptionError: no finite point above the table, or a cloud too small for a grid.
         GeometryError: a bad target (shape, non-finite, vertical, zero length).
-        ParameterError: a non-positive or non-finite cell, fine_cell, fine_width or table_z,
-            ``layers`` < 1, or a grid of more than :data:`MAX_NODES` vertex columns.
+        ParameterError: a non-positive or non-finite cell, fine_cell, fine_width,
+            layer_cell or table_z, ``layers`` < 1, or a grid of more than :data:`MAX_NODES`
+            vertex columns.
     """
+    if layer_cell is not None:
+        _check_positive("layer_cell", layer_cell)
     fit = fit_heightfield(
         points,
         table_z=table_z,
@@ -158,7 +163,8 @@ def reconstruct(
         params=params,
     )
     if layers is None:
-        layers = max(1, int(round(float(np.median(fit.heights)) / cell)))
+        spacing = cell if layer_cell is None else layer_cell
+        layers = max(1, int(round(float(np.median(fit.heights)) / spacing)))
     return heightfield_mesh(fit, layers=layers)
 
 

@@ -301,8 +301,10 @@ class PhantomSpec(_Spec):
     """Reconstruction grid cell away from the target (m)."""
     fine_cell: float = _key(0.0015, _number("> 0"))
     """Refined cell across the target (m), <= cell."""
-    fine_width: float = _key(0.012, _number("> 0"))
-    """Width of the refined band across the target (m)."""
+    fine_width: float = _key(0.010, _number("> 0"))
+    """Width of the refined band across the target (m), on each side of its line."""
+    layer_cell: float = _key(0.0075, _number("> 0"))
+    """Vertical spacing of the reconstructed model's cell layers (m): median height / this."""
 
     def _check(self) -> None:
         if self.kind == "groove":

@@ -2,7 +2,8 @@
 //! factorization of the exact Hessian (the symbolic analysis reused), and reusing the last
 //! factorization as the CG preconditioner one 0.8 mm step later (the control loop's case); and
 //! the numeric factorization of that Hessian alone, in double precision (direct solves, APS)
-//! and in single precision (the preconditioner Newton and J_d make); and the assembly of that
+//! and in single precision (the preconditioner Newton and J_d make); a solve with that
+//! single-precision factor (one CG preconditioner apply); and the assembly of that
 //! Hessian, exact and PSD-projected (J_d's matrix at a registered state).
 mod common;
 
@@ -43,6 +44,21 @@ fn jacobian(c: &mut Criterion) {
     group.bench_function("f32", |b| {
         b.iter(|| Factorization::preconditioner(pattern, &matrix).unwrap())
     });
+    group.finish();
+    let mut group = c.benchmark_group("preconditioner solve");
+    let factor = Factorization::preconditioner(pattern, &matrix).unwrap();
+    for columns in [1, 3] {
+        let rhs: Vec<f64> = (0..columns * pattern.n_dofs())
+            .map(|i| (i as f64 * 0.618).sin())
+            .collect();
+        group.bench_function(format!("f32, {columns} right-hand side(s)"), |b| {
+            b.iter(|| {
+                let mut solution = rhs.clone();
+                factor.solve_in_place(&mut solution);
+                solution
+            })
+        });
+    }
     group.finish();
     let mut group = c.benchmark_group("hessian assembly");
     for curvature in [Curvature::Exact, Curvature::Projected] {

@@ -41,13 +41,24 @@ impl Factorization {
         pattern: &HessianPattern,
         matrix: &HessianMatrix,
     ) -> Result<Self, SolverError> {
-        match SupernodalCholesky::new(pattern.symbolic_cholesky(), matrix.as_faer(pattern)) {
-            Ok(cholesky) => Ok(Self {
-                cholesky: Cholesky::Single(cholesky),
-            }),
+        match Self::single(pattern, matrix) {
             Err(SolverError::NotPositiveDefinite(_)) => Self::new(pattern, matrix),
-            Err(e) => Err(e),
+            result => result,
         }
+    }
+
+    /// Factors `matrix` in f32 only: for a caller with a positive definite alternative to
+    /// fall back on, which an f64 attempt on a matrix that is most likely indefinite (its f32
+    /// Cholesky broke down) would only delay by a factorization.
+    ///
+    /// # Errors
+    /// [`SolverError::NotPositiveDefinite`] when the f32 Cholesky breaks down.
+    pub fn single(pattern: &HessianPattern, matrix: &HessianMatrix) -> Result<Self, SolverError> {
+        let cholesky =
+            SupernodalCholesky::new(pattern.symbolic_cholesky(), matrix.as_faer(pattern))?;
+        Ok(Self {
+            cholesky: Cholesky::Single(cholesky),
+        })
     }
 
     /// Whether [`Factorization::solve_in_place`] solves to f64 round-off (else to about 1e-6

@@ -189,8 +189,9 @@ impl ReusingSolver {
     /// The trust-region Newton step for the model with gradient `gradient` (DOF order) and
     /// Hessian `matrix` within M-norm radius `radius` ([`steihaug`]), preconditioned by the
     /// stored factorization while it serves (a usable step within the policy's iterations). A
-    /// fresh preconditioner is the Cholesky of `matrix` or, where that is not positive
-    /// definite, of `positive_definite()` (the PSD-projected Hessian); its step is returned
+    /// fresh preconditioner is the single-precision Cholesky of `matrix` or, where that breaks
+    /// down (not positive definite), of `positive_definite()` (the PSD-projected Hessian; in
+    /// double precision where single breaks down); its step is returned
     /// wherever CG stopped (every CG iterate lowers the model).
     ///
     /// # Errors
@@ -225,7 +226,7 @@ impl ReusingSolver {
             self.reused(None);
         }
         self.factorizations += 1;
-        let factor = match Factorization::preconditioner(pattern, matrix) {
+        let factor = match Factorization::single(pattern, matrix) {
             Err(SolverError::NotPositiveDefinite(_)) => {
                 self.factorizations += 1;
                 Factorization::preconditioner(pattern, &positive_definite())?
