@@ -432,7 +432,9 @@ class Assistant:
 
         Raises:
             MedicError: the assistant has not stalled; GeometryError: no candidate face left;
-            SafetyViolation, RobotError: from the stream.
+            SolverError: H₀ of the relaxed model is not positive definite (inverted tets left
+            by the push); SafetyViolation, RobotError: from the stream. Every error but the
+            first comes after the release: the tool is then lifted and the model released.
         """
         if self.status != "stalled":
             raise MedicError(f"regrasp() follows a stall, the assistant is {self.status}")

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from medic._core import ParameterError
+from medic._core import MedicError, ParameterError
 from medic.assistant import Assistant, AssistantParams, StepRecord
 from medic.baselines import HingePlan, default_fixed_point
 from medic.psm import Recorder, SafetyLimits
@@ -133,8 +133,15 @@ def assist(
                 events_seen = len(world.events)
             if not (method == "medic-regrasp" and _can_regrasp(assistant, params)):
                 break
-            assistant.regrasp()
-            assistant.approach()
+            try:
+                assistant.regrasp()
+                assistant.approach()
+            except MedicError as error:
+                # The tool is lifted and the model released: the trial ends there.
+                assistant.records[-1].events.append(
+                    {"kind": "regrasp failed", "detail": f"{type(error).__name__}: {error}"}
+                )
+                break
     left, right = world.frame()
     marker_final = world.marker_pixels(left)
     valid = marker_initial >= MIN_MARKER_PIXELS
