@@ -9,7 +9,7 @@ import trimesh
 
 import medic
 from medic.perception import StereoCamera, segment_tissue
-from medic.reconstruction import HeightfieldParams, fit_heightfield
+from medic.reconstruction import HeightfieldFit, HeightfieldParams, fit_heightfield
 from medic.world import endoscope
 
 ANGLE = 45.0  # P1
@@ -277,6 +277,17 @@ def test_table_height_layers_and_frames(exact):
     np.testing.assert_allclose(medic.reconstruct(below)[0].vertices, mesh.vertices, atol=2e-6)
     smooth = HeightfieldParams(bending=0.0)
     assert medic.reconstruct(exact, params=smooth)[0].n_vertices == mesh.n_vertices
+
+
+def test_median_height_is_over_the_area_not_the_vertices():
+    # Five columns 1 mm apart 10 mm high (dual cells spanning x = 0–7 mm), three 10 mm apart
+    # 30 mm high (7–30 mm): the vertices' median is 10 mm, the area's 30 mm.
+    xs = np.array([0.0, 0.001, 0.002, 0.003, 0.004, 0.01, 0.02, 0.03])
+    ys = np.array([0.0, 0.01])
+    heights = np.tile(np.where(xs <= 0.004, 0.01, 0.03), (2, 1))
+    fit = HeightfieldFit(xs, ys, heights, np.eye(4), None, 0.0, 0, 1.0)
+    assert np.median(fit.heights) == 0.01
+    assert fit.median_height() == 0.03
 
 
 def test_bad_input(exact, band):

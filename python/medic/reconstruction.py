@@ -96,6 +96,20 @@ class HeightfieldFit:
     inlier_fraction: float
     """Share of the used points in bins kept by the outlier rejection."""
 
+    def median_height(self) -> float:
+        """The median of the heights over the footprint's area (m): each vertex weighted by
+        its dual cell (half the spacing to each neighbour), so a refined band does not count
+        more than the rest of the tissue."""
+
+        def dual(ticks: np.ndarray) -> np.ndarray:
+            edges = np.concatenate([ticks[:1], (ticks[1:] + ticks[:-1]) / 2, ticks[-1:]])
+            return np.diff(edges)
+
+        heights = self.heights.ravel()
+        order = np.argsort(heights)
+        area = np.cumsum(np.outer(dual(self.ys), dual(self.xs)).ravel()[order])
+        return float(heights[order][np.searchsorted(area, area[-1] / 2)])
+
     def to_world(self, local: ArrayLike) -> np.ndarray:
         """(N, 3) grid-frame points to world points (m)."""
         pose = self.world_from_grid
@@ -139,8 +153,9 @@ def reconstruct(
             the horizontal direction of q1 → q2 and refined across it.
         fine_cell: spacing (m) across the target within ``fine_width`` of its line.
         fine_width: distance (m) from the target line, on each side, that is refined.
-        layers: vertical cell layers of every column; None: the median height /
-            ``layer_cell``, rounded (at least 1).
+        layers: vertical cell layers of every column; None: the median height over the
+            footprint (:meth:`HeightfieldFit.median_height`) / ``layer_cell``, rounded (at
+            least 1).
         layer_cell: the vertical spacing (m) that sets the default ``layers``; None: ``cell``.
         params: fit tuning (default :class:`HeightfieldParams`).
 
@@ -164,7 +179,7 @@ def reconstruct(
     )
     if layers is None:
         spacing = cell if layer_cell is None else layer_cell
-        layers = max(1, int(round(float(np.median(fit.heights)) / spacing)))
+        layers = max(1, int(round(fit.median_height() / spacing)))
     return heightfield_mesh(fit, layers=layers)
 
 
