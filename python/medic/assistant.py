@@ -592,11 +592,11 @@ class Assistant:
                 f"{self._registration_energy:.3e} J (more than ×{self.params.divergence_factor})"
             )
         self._registration_energy = energy
-        self.x = x
+        x_prev, self.x = self.x, x
         load, tangential = self._contact_loads(x, p_model)
         record.solver["normal_load"], record.solver["tangential_load"] = load, tangential
         if load < 0.0 or tangential > self.params.slip_ratio * load:
-            self._recheck_contact(observation, load, tangential, record)
+            self._recheck_contact(x_prev, observation, load, tangential, record)
             return
         with _timed(timings, "jacobian"):
             j_d = self._jacobian(x, p_model, record)
@@ -663,13 +663,17 @@ class Assistant:
 
     def _recheck_contact(
         self,
+        x_prev: np.ndarray,
         observation: PointCloudObservation,
         load: float,
         tangential: float,
         record: StepRecord,
     ) -> None:
         """The registered state cannot hold a pushed contact (loads ``load``, ``tangential``
-        N): the model is registered again uncoupled to the same cloud. If the measured tip lies
+        N): the model is registered again uncoupled to the same cloud, from the last frame's
+        state ``x_prev`` (the coupled state of this frame is dragged by the tool the tissue no
+        longer follows, and one registered solve from it can leave the tissue where the tool
+        pulled it: a wall 5 mm into the groove on the reconstructed P1 model). If the measured tip lies
         inside that tissue, the tool slipped: the model is re-coupled at the face the tip
         presses (found as the world finds it, along the contact normal), this frame is held
         with a "slip" event, and servoing goes on from the new contact. Otherwise (or when the
@@ -678,7 +682,7 @@ class Assistant:
         old_face = self.contact_face
         sim.uncouple()
         tip = self.stream.measured_position()
-        x = sim.solve(self.x, tip, observation=observation)
+        x = sim.solve(x_prev, tip, observation=observation)
         pressed = None
         if self._accepted(sim.last_report, record):
             self.x = x

@@ -96,24 +96,26 @@ pub fn chamfer_attachments(
     };
     // Queries in parallel, collected in input order (the same terms for any thread count);
     // the visible surface's BVH (one thread) is built meanwhile.
+    // Each pair: (index into `visible`, barycentric coordinates, target).
     let (model_to_cloud, surface) = rayon::join(
-        || -> Vec<([usize; 3], [f64; 3], Vector3<f64>)> {
+        || -> Vec<(usize, [f64; 3], Vector3<f64>)> {
             visible
                 .par_iter()
+                .enumerate()
                 .with_min_len(QUERIES_PER_TASK / FACE_SAMPLES.len())
-                .flat_map_iter(|face| {
-                    FACE_SAMPLES.into_iter().filter_map(|barycentric| {
+                .flat_map_iter(|(f, face)| {
+                    FACE_SAMPLES.into_iter().filter_map(move |barycentric| {
                         let sample: Vector3<f64> =
                             (0..3).map(|i| x[face[i]] * barycentric[i]).sum();
                         let target = index.nearest(&sample);
-                        close(&sample, &target).then_some((*face, barycentric, target))
+                        close(&sample, &target).then_some((f, barycentric, target))
                     })
                 })
                 .collect()
         },
         || visible_surface(x, &visible),
     );
-    let cloud_to_model: Vec<([usize; 3], [f64; 3], Vector3<f64>)> = index
+    let cloud_to_model: Vec<(usize, [f64; 3], Vector3<f64>)> = index
         .points
         .par_iter()
         .with_min_len(QUERIES_PER_TASK)
@@ -122,7 +124,7 @@ pub fn chamfer_attachments(
                 surface.project_local_point_and_get_location(Vector::new(q.x, q.y, q.z), false);
             let point = Vector3::new(projection.point.x, projection.point.y, projection.point.z);
             let barycentric = location.barycentric_coordinates()?;
-            close(&point, q).then_some((visible[triangle as usize], barycentric, *q))
+            close(&point, q).then_some((triangle as usize, barycentric, *q))
         })
         .collect();
     let samples = (visible.len() * FACE_SAMPLES.len()) as f64;
@@ -130,21 +132,21 @@ pub fn chamfer_attachments(
         model_to_cloud: model_to_cloud.len(),
         cloud_to_model: cloud_to_model.len(),
     };
-    let mut terms = Vec::with_capacity(counts.model_to_cloud + counts.cloud_to_model);
+    let n_terms = counts.model_to_cloud + counts.cloud_to_model;
+    let (mut terms, mut face_of) = (Vec::with_capacity(n_terms), Vec::with_capacity(n_terms));
     for pairs in [model_to_cloud, cloud_to_model] {
         let stiffness = sample_stiffness * samples / pairs.len().max(1) as f64;
-        terms.extend(
-            pairs
-                .into_iter()
-                .map(|(vertices, barycentric, target)| Attachment {
-                    vertices,
-                    barycentric,
-                    target,
-                    stiffness,
-                }),
-        );
+        for (f, barycentric, target) in pairs {
+            terms.push(Attachment {
+                vertices: visible[f],
+                barycentric,
+                target,
+                stiffness,
+            });
+            face_of.push(f);
+        }
     }
-    Ok((Attachments::new(terms), counts))
+    Ok((Attachments::with_faces(terms, &face_of, visible.len()), counts))
 }
 
 /// The visible faces at state `x` as a parry triangle mesh (its triangle i is `visible[i]`).

@@ -50,7 +50,49 @@ pub struct Attachments {
 impl Attachments {
     /// The family of `terms`.
     pub fn new(terms: Vec<Attachment>) -> Self {
-        let hessian_weights = grouped_weights(&terms);
+        // Sorted as contiguous (triple, index) keys: the terms' order within a triple is kept.
+        let mut order: Vec<([usize; 3], usize)> = terms
+            .iter()
+            .enumerate()
+            .map(|(t, term)| (term.vertices, t))
+            .collect();
+        order.sort_unstable();
+        let members: Vec<usize> = order.iter().map(|&(_, t)| t).collect();
+        let groups = members.chunk_by(|&a, &b| terms[a].vertices == terms[b].vertices);
+        let hessian_weights = groups.map(|group| grouped_weights(&terms, group)).collect();
+        Self {
+            terms,
+            hessian_weights,
+        }
+    }
+
+    /// [`Attachments::new`] for terms on the faces of a list (`face_of[t]` < `n_faces` the
+    /// face of term t, one vertex triple per face), grouped by a counting sort on the faces
+    /// instead of a sort of all the terms: the same family, built in linear time.
+    ///
+    /// # Panics
+    /// When `face_of` does not have one entry per term below `n_faces`.
+    pub fn with_faces(terms: Vec<Attachment>, face_of: &[usize], n_faces: usize) -> Self {
+        assert_eq!(face_of.len(), terms.len(), "one face per term");
+        let mut start = vec![0; n_faces + 1];
+        for &f in face_of {
+            start[f + 1] += 1;
+        }
+        for f in 0..n_faces {
+            start[f + 1] += start[f];
+        }
+        let mut next = start.clone();
+        let mut members = vec![0; terms.len()];
+        for (t, &f) in face_of.iter().enumerate() {
+            members[next[f]] = t;
+            next[f] += 1;
+        }
+        let mut faces: Vec<usize> = (0..n_faces).filter(|&f| start[f + 1] > start[f]).collect();
+        faces.sort_unstable_by_key(|&f| terms[members[start[f]]].vertices);
+        let hessian_weights = faces
+            .iter()
+            .map(|&f| grouped_weights(&terms, &members[start[f]..start[f + 1]]))
+            .collect();
         Self {
             terms,
             hessian_weights,
@@ -89,29 +131,19 @@ impl Attachments {
     }
 }
 
-/// [`Attachments::hessian_weights`] of `terms`.
-fn grouped_weights(terms: &[Attachment]) -> Vec<([usize; 3], [[f64; 3]; 3])> {
-    // Sorted as contiguous (triple, index) keys: the terms' order within a triple is kept.
-    let mut order: Vec<([usize; 3], usize)> = terms
-        .iter()
-        .enumerate()
-        .map(|(t, term)| (term.vertices, t))
-        .collect();
-    order.sort_unstable();
-    let mut grouped: Vec<([usize; 3], [[f64; 3]; 3])> = Vec::new();
-    for (_, t) in order {
+/// One group of [`Attachments::hessian_weights`]: the triple of `members` (terms of `terms`
+/// sharing it, in order) and its w_ij = Σ k b_i b_j.
+fn grouped_weights(terms: &[Attachment], members: &[usize]) -> ([usize; 3], [[f64; 3]; 3]) {
+    let mut weights = [[0.0; 3]; 3];
+    for &t in members {
         let term = &terms[t];
-        if grouped.last().is_none_or(|(v, _)| *v != term.vertices) {
-            grouped.push((term.vertices, [[0.0; 3]; 3]));
-        }
-        let weights = &mut grouped.last_mut().expect("pushed above").1;
         for (i, row) in weights.iter_mut().enumerate() {
             for (j, w) in row.iter_mut().enumerate() {
                 *w += term.stiffness * term.barycentric[i] * term.barycentric[j];
             }
         }
     }
-    grouped
+    (terms[members[0]].vertices, weights)
 }
 
 #[cfg(test)]
@@ -141,6 +173,32 @@ mod tests {
                 assert!((grouped[1].1[i][j] - expected).abs() <= 1e-15);
             }
         }
+    }
+
+    #[test]
+    fn grouping_by_faces_builds_the_same_family() {
+        // 7 faces (two of them without terms), 60 terms in a scrambled face order; faces 1 and 5
+        // share their vertices in a different order (different triples).
+        let faces = [[3, 1, 2], [0, 1, 2], [9, 4, 5], [0, 1, 3], [2, 5, 8], [1, 0, 2], [7, 8, 6]];
+        let face_of: Vec<usize> = (0..60).map(|t| [4, 0, 2, 5, 0, 4, 2, 6][t * 7 % 8]).collect();
+        let terms: Vec<Attachment> = face_of
+            .iter()
+            .enumerate()
+            .map(|(t, &f)| {
+                let a = 0.1 + 0.8 * ((t * 37 % 11) as f64 / 11.0);
+                let b = (1.0 - a) * ((t * 13 % 7) as f64 / 7.0);
+                Attachment {
+                    vertices: faces[f],
+                    barycentric: [a, b, 1.0 - a - b],
+                    target: Vector3::new(t as f64, 0.0, 0.0),
+                    stiffness: 1.0 + t as f64,
+                }
+            })
+            .collect();
+        let sorted = Attachments::new(terms.clone());
+        let counted = Attachments::with_faces(terms, &face_of, faces.len());
+        assert_eq!(counted, sorted);
+        assert_eq!(counted.hessian_weights().len(), 5);
     }
 
     #[test]
