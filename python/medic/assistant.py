@@ -128,7 +128,7 @@ class AssistantParams:
     layer_cell: float = 0.0075
     """The reconstructed model's vertical cell layers number its median height / this (4 on
     the 30 mm phantoms). With ``fine_width`` 10 mm, against 12 mm and 6 layers (of 5 mm):
-    the reconstructed P1 model's control iteration 29–30 ms instead of 65, ρ of the full
+    the reconstructed P1 model's control iteration 27–29 ms instead of 65, ρ of the full
     method over seeds 0–9 unchanged within its paired 95 % interval on P1–P3
     (docs/decisions.md)."""
     distance_modulus: float = 5e3
@@ -673,11 +673,11 @@ class Assistant:
         N): the model is registered again uncoupled to the same cloud, from the last frame's
         state ``x_prev`` (the coupled state of this frame is dragged by the tool the tissue no
         longer follows, and one registered solve from it can leave the tissue where the tool
-        pulled it: a wall 5 mm into the groove on the reconstructed P1 model). If the measured tip lies
-        inside that tissue, the tool slipped: the model is re-coupled at the face the tip
-        presses (found as the world finds it, along the contact normal), this frame is held
-        with a "slip" event, and servoing goes on from the new contact. Otherwise (or when the
-        uncoupled solve fails) the contact is lost: :class:`ContactLost`."""
+        pulled it: a wall 5 mm into the groove on the reconstructed P1 model). If the measured
+        tip lies inside that tissue, the tool slipped: the model is re-coupled at the face the
+        tip presses (found as the world finds it, along the contact normal), this frame is
+        held with a "slip" event, and servoing goes on from the new contact. Otherwise (or
+        when the uncoupled solve fails) the contact is lost: :class:`ContactLost`."""
         sim, p = self.simulator, self.params
         old_face = self.contact_face
         sim.uncouple()
