@@ -146,7 +146,10 @@ pub fn chamfer_attachments(
             face_of.push(f);
         }
     }
-    Ok((Attachments::with_faces(terms, &face_of, visible.len()), counts))
+    Ok((
+        Attachments::with_faces(terms, &face_of, visible.len()),
+        counts,
+    ))
 }
 
 /// The visible faces at state `x` as a parry triangle mesh (its triangle i is `visible[i]`).

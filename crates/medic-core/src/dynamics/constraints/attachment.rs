@@ -179,8 +179,18 @@ mod tests {
     fn grouping_by_faces_builds_the_same_family() {
         // 7 faces (two of them without terms), 60 terms in a scrambled face order; faces 1 and 5
         // share their vertices in a different order (different triples).
-        let faces = [[3, 1, 2], [0, 1, 2], [9, 4, 5], [0, 1, 3], [2, 5, 8], [1, 0, 2], [7, 8, 6]];
-        let face_of: Vec<usize> = (0..60).map(|t| [4, 0, 2, 5, 0, 4, 2, 6][t * 7 % 8]).collect();
+        let faces = [
+            [3, 1, 2],
+            [0, 1, 2],
+            [9, 4, 5],
+            [0, 1, 3],
+            [2, 5, 8],
+            [1, 0, 2],
+            [7, 8, 6],
+        ];
+        let face_of: Vec<usize> = (0..60)
+            .map(|t| [4, 0, 2, 5, 0, 4, 2, 6][t * 7 % 8])
+            .collect();
         let terms: Vec<Attachment> = face_of
             .iter()
             .enumerate()
