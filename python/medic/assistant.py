@@ -128,7 +128,7 @@ class AssistantParams:
     layer_cell: float = 0.0075
     """The reconstructed model's vertical cell layers number its median height / this (4 on
     the 30 mm phantoms). With ``fine_width`` 10 mm, against 12 mm and 6 layers (of 5 mm):
-    the reconstructed P1 model's control iteration 27–29 ms instead of 65, ρ of the full
+    the reconstructed P1 model's control iteration 27–30 ms instead of 65, ρ of the full
     method over seeds 0–9 unchanged within its paired 95 % interval on P1–P3
     (docs/decisions.md)."""
     distance_modulus: float = 5e3
