@@ -1,8 +1,9 @@
-"""The control iteration's cost per stage (DESIGN.md §4 budget; issue 9): mean and max (ms) of
-visibility, registered solve, J_d, J_O and control over a 40-step push in the simulated P1
-world, on the default model phantom and on the reconstructed model (medic.bench's push); with
-the Newton iterations per registered solve and the model's inverted tets at the end of the push
-(the exact Hessian there is not positive definite, so J_d takes the PSD-projected one).
+"""The control iteration's cost per stage (DESIGN.md §4 budget; issue 9): mean / max (ms) of
+visibility, registered solve, J_d, and J_O + control over a 40-step push in the simulated P1
+world, on the default model phantom and on the reconstructed model (medic.bench's push), for
+each of medic.bench's world seeds and their mean; with the Newton iterations per registered
+solve (of which local steps) and the model's inverted tets at the end of the push (the exact
+Hessian there is not positive definite, so J_d takes the PSD-projected one).
 
     python benchmarks/control_iteration.py
 """
@@ -12,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 import medic
-from medic.bench.control_iteration import MODELS, per_stage_ms, push
+from medic.bench.control_iteration import MODELS, SEEDS, per_stage_ms, push
 
 
 def inverted_tets(mesh: medic.TetMesh, x: np.ndarray) -> int:
@@ -28,19 +29,29 @@ def inverted_tets(mesh: medic.TetMesh, x: np.ndarray) -> int:
 
 
 def main() -> None:
-    print("| model | stage | mean ms | max ms |")
-    print("|---|---|---|---|")
+    print(
+        "| model | seed | visibility | registered solve | J_d | J_O + control | "
+        "control iteration | Newton its per solve (local steps) | inverted tets at the end |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for model_name in MODELS:
-        assistant, records = push(model_name)
-        for stage, t in per_stage_ms(records).items():
-            print(f"| {model_name} | {stage} | {t.mean():.1f} | {t.max():.1f} |")
-        fallbacks = sum(bool(r.fallbacks) for r in records)
-        print(f"| {model_name} | steps (with a fallback) | {len(records)} ({fallbacks}) | |")
-        iterations = np.mean([r.solver["iterations"] for r in records])
-        print(f"| {model_name} | Newton iterations per registered solve | {iterations:.2f} | |")
-        mesh = assistant.simulator.mesh
-        inverted = inverted_tets(mesh, assistant.x)
-        print(f"| {model_name} | inverted tets at the end | {inverted} of {mesh.n_tets} | |")
+        means = []
+        for seed in SEEDS:
+            assistant, records = push(model_name, seed=seed)
+            t = per_stage_ms(records)
+            j_o = t["objective"] + t["control"]
+            cells = [t["visibility"], t["registration"], t["jacobian"], j_o, t["control iteration"]]
+            means.append(t["control iteration"].mean())
+            iterations = np.mean([r.solver["iterations"] for r in records])
+            local = np.mean([r.solver["local_steps"] for r in records])
+            mesh = assistant.simulator.mesh
+            print(
+                f"| {model_name} | {seed} | "
+                + " | ".join(f"{c.mean():.1f} / {c.max():.1f}" for c in cells)
+                + f" | {iterations:.2f} ({local:.2f}) | "
+                f"{inverted_tets(mesh, assistant.x)} of {mesh.n_tets} |"
+            )
+        print(f"| {model_name} | mean | | | | | {np.mean(means):.1f} | | |")
 
 
 if __name__ == "__main__":

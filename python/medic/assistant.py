@@ -575,6 +575,7 @@ class Assistant:
             "residual": report.residual,
             "linear_iterations": report.linear_iterations,
             "factorizations": report.factorizations,
+            "local_steps": report.local_steps,
             "outer_iterations": registration.outer_iterations if registration else 0,
         }
         if registration is None or registration.fell_back:

@@ -181,17 +181,25 @@ impl PySolveReport {
         self.inner.factorizations
     }
 
+    /// Of the iterations, Newton's local steps on the few vertices that still held the
+    /// residual (0 for XPBD).
+    #[getter]
+    fn local_steps(&self) -> usize {
+        self.inner.local_steps
+    }
+
     fn __repr__(&self) -> String {
         let r = &self.inner;
         format!(
             "SolveReport(method={:?}, iterations={}, converged={}, residual={:e}, \
-             linear_iterations={}, factorizations={})",
+             linear_iterations={}, factorizations={}, local_steps={})",
             r.method.name(),
             r.iterations,
             if r.converged { "True" } else { "False" },
             r.residual,
             r.linear_iterations,
-            r.factorizations
+            r.factorizations,
+            r.local_steps
         )
     }
 }

@@ -1,7 +1,9 @@
 """The control iteration's cost (DESIGN.md §4 budget): visibility + registered solve + J_d +
 J_O + control per step, perception excluded, over a 40-step push of the full method in the
 simulated P1 world (stall detection off), refactorizations included — on the default model
-phantom given to the Assistant as its model, and on the model the loop reconstructs."""
+phantom given to the Assistant as its model, and on the model the loop reconstructs — for
+several world seeds: the truth's perturbation and the image noise change with the seed, and
+with them how much each registered solve has to correct."""
 
 from __future__ import annotations
 
@@ -16,13 +18,17 @@ STAGES = ("visibility", "registration", "jacobian", "objective", "control")
 """The StepRecord timings that make up a control iteration."""
 STEPS = 40
 MODELS = ("default model phantom", "reconstructed P1 model")
+SEEDS = (0, 1, 2, 3)
+"""The world seeds of the pushes (per-seed means differed by up to 1.5× in session 13)."""
 
 
-def in_contact(model_name: str, steps: int = STEPS) -> tuple[medic.Assistant, PhantomWorld]:
-    """The full method in the P1 world (seed 0), stall detection off, with ``model_name`` (one
-    of MODELS) as the controller's model: requested and approached, ready to step."""
+def in_contact(
+    model_name: str, steps: int = STEPS, seed: int = 0
+) -> tuple[medic.Assistant, PhantomWorld]:
+    """The full method in the P1 world of ``seed``, stall detection off, with ``model_name``
+    (one of MODELS) as the controller's model: requested and approached, ready to step."""
     scene = builtin_scene("p1").with_overrides({"params.steps": steps})
-    world = PhantomWorld(scene, seed=0)
+    world = PhantomWorld(scene, seed=seed)
     params = medic.AssistantParams.from_scene(scene)
     params = type(params)(**{**params.__dict__, "stall_steps": 10 * steps})
     assistant = medic.Assistant(world.stream(), world.stereo, params=params)
@@ -38,10 +44,12 @@ def in_contact(model_name: str, steps: int = STEPS) -> tuple[medic.Assistant, Ph
     return assistant, world
 
 
-def push(model_name: str, steps: int = STEPS) -> tuple[medic.Assistant, list[medic.StepRecord]]:
+def push(
+    model_name: str, steps: int = STEPS, seed: int = 0
+) -> tuple[medic.Assistant, list[medic.StepRecord]]:
     """A ``steps``-step push of :func:`in_contact`'s assistant; the assistant and its non-held
     records."""
-    assistant, world = in_contact(model_name, steps)
+    assistant, world = in_contact(model_name, steps, seed)
     while not assistant.done:
         assistant.step(*world.frame())
     return assistant, [r for r in assistant.records if r.status != "held"]
@@ -53,24 +61,30 @@ def per_stage_ms(records: list[medic.StepRecord]) -> dict[str, np.ndarray]:
     return {**stages, "control iteration": sum(stages.values())}
 
 
-def control_iteration(steps: int = STEPS) -> list[Row]:
-    """One row per model: the mean control iteration over the push (max and the J_d
-    fall-backs in the note)."""
+def control_iteration(steps: int = STEPS, seeds: tuple[int, ...] = SEEDS) -> list[Row]:
+    """One row per model: the mean over ``seeds`` of each push's mean control iteration (the
+    per-seed means, the largest step and the J_d fall-backs in the note)."""
     rows = []
     for name in MODELS:
-        assistant, records = push(name, steps)
-        mesh = assistant.simulator.mesh
-        total = per_stage_ms(records)["control iteration"]
-        fallbacks = sum(bool(r.fallbacks) for r in records)
+        means, largest, fallbacks, tets = [], 0.0, 0, 0
+        for seed in seeds:
+            assistant, records = push(name, steps, seed)
+            total = per_stage_ms(records)["control iteration"]
+            means.append(float(total.mean()))
+            largest = max(largest, float(total.max()))
+            fallbacks += sum(bool(r.fallbacks) for r in records)
+            tets = assistant.simulator.mesh.n_tets
+        per_seed = ", ".join(f"{m:.1f}" for m in means)
         rows.append(
             Row(
                 "control_iteration",
-                f"{name} ({mesh.n_tets} tets)",
-                f"mean over a {len(records)}-step push",
-                float(total.mean()),
-                note=f"max {total.max():.1f} ms; J_d fall-back in {fallbacks} steps",
+                f"{name} ({tets} tets)",
+                f"mean over {len(seeds)} {steps}-step pushes (seeds {seeds[0]}–{seeds[-1]})",
+                float(np.mean(means)),
+                note=f"per seed {per_seed} ms; max {largest:.1f} ms; J_d fall-back in "
+                f"{fallbacks} steps",
                 budget_ms=33.0,
-                tets=mesh.n_tets,
+                tets=tets,
             )
         )
     return rows

@@ -9,7 +9,7 @@
 //! step, DESIGN.md §3).
 use std::time::Instant;
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{DVector, Matrix3, Vector3};
 
 use super::constraints::Attachments;
 use super::{ElasticEnergy, Method, SolveReport, SolverError, SolverParams};
@@ -33,6 +33,13 @@ const MAX_REJECTIONS: usize = 30;
 /// Relative round-off slack on energy comparisons, which lets the last steps near the minimum
 /// through.
 const ENERGY_SLACK: f64 = 1e-13;
+/// A local step ([`local_step`]) is tried where the residual is at most this many times the
+/// tolerance, ...
+const LOCAL_REACH: f64 = 3.0;
+/// ... on the vertices whose residual exceeds this share of the tolerance, ...
+const LOCAL_SHARE: f64 = 0.5;
+/// ... when there are at most this many of them (it solves a dense system on their DOFs).
+const LOCAL_MAX_VERTICES: usize = 64;
 
 /// What Newton needs besides the state: the energy, the pattern, which vertices are free and
 /// coupled, and the reusable linear solver.
@@ -111,46 +118,60 @@ pub(super) fn solve(
             curvature,
         )
     };
+    // The last full step's exact Hessian, for a local step after it.
+    let mut last_hessian = None;
     while residual > params.tolerance && report.iterations < params.max_iterations {
-        let mut gradient_dofs = vec![0.0; n];
-        for &v in free {
-            let b = pattern
-                .vertex_block(v)
-                .expect("free vertices are not fixed");
-            for k in 0..3 {
-                gradient_dofs[3 * b + k] = gradient[v][k];
+        let local = last_hessian.take().and_then(|hessian| {
+            local_step(
+                problem, params, &hessian, x, rotations, &gradient, residual, energy_now,
+            )
+        });
+        let trial = if let Some(trial) = local {
+            report.local_steps += 1;
+            trial
+        } else {
+            let mut gradient_dofs = vec![0.0; n];
+            for &v in free {
+                let b = pattern
+                    .vertex_block(v)
+                    .expect("free vertices are not fixed");
+                for k in 0..3 {
+                    gradient_dofs[3 * b + k] = gradient[v][k];
+                }
             }
-        }
-        let hessian = assemble(x, rotations, Curvature::Exact);
-        let mut accepted = None;
-        for _ in 0..MAX_REJECTIONS {
-            let step = linear.trust_region_step(
-                pattern,
-                &hessian,
-                || assemble(x, rotations, Curvature::Projected),
-                &gradient_dofs,
-                radius,
-                forcing(residual, params.tolerance),
-            )?;
-            report.linear_iterations += step.iterations;
-            radius = step.radius;
-            let trial = Trial::new(problem, x, rotations, &step.step);
-            let slack = ENERGY_SLACK * energy_now.abs();
-            let predicted = step.predicted_decrease.max(slack).max(f64::MIN_POSITIVE);
-            let ratio = (energy_now - trial.energy + slack) / predicted;
-            if ratio < SHRINK {
-                radius = SHRINK * step.norm;
-            } else if ratio > EXPAND && step.on_boundary {
-                radius *= 2.0;
+            let hessian = assemble(x, rotations, Curvature::Exact);
+            let mut accepted = None;
+            for _ in 0..MAX_REJECTIONS {
+                let step = linear.trust_region_step(
+                    pattern,
+                    &hessian,
+                    || assemble(x, rotations, Curvature::Projected),
+                    &gradient_dofs,
+                    radius,
+                    forcing(residual, params.tolerance),
+                )?;
+                report.linear_iterations += step.iterations;
+                radius = step.radius;
+                let trial = Trial::new(problem, x, rotations, &step.step);
+                let slack = ENERGY_SLACK * energy_now.abs();
+                let predicted = step.predicted_decrease.max(slack).max(f64::MIN_POSITIVE);
+                let ratio = (energy_now - trial.energy + slack) / predicted;
+                if ratio < SHRINK {
+                    radius = SHRINK * step.norm;
+                } else if ratio > EXPAND && step.on_boundary {
+                    radius *= 2.0;
+                }
+                if ratio > ACCEPT {
+                    accepted = Some(trial);
+                    break;
+                }
             }
-            if ratio > ACCEPT {
-                accepted = Some(trial);
+            last_hessian = Some(hessian);
+            let Some(trial) = accepted else {
+                // No decrease found: stay put (the caller sees the residual unchanged).
                 break;
-            }
-        }
-        let Some(trial) = accepted else {
-            // No decrease found: stay put (the caller sees the residual unchanged).
-            break;
+            };
+            trial
         };
         energy_now = trial.accept(x, rotations);
         gradient = problem.gradient(x, rotations);
@@ -172,6 +193,68 @@ pub(super) fn solve(
 /// preconditioner then stops a few CG iterations earlier on the last Newton iteration.
 fn forcing(residual: f64, tolerance: f64) -> f64 {
     (FORCING_MARGIN * tolerance / residual).clamp(FORCING, MAX_FORCING)
+}
+
+/// After a full step, the Newton step restricted to the few vertices that still hold the
+/// residual, the others held: the last full step's exact Hessian on their DOFs, factored
+/// densely. Near the tolerance the residual sits on a handful of vertices (after one full step
+/// of a registered solve on the reconstructed P1 model, 1–10 of 1375 above the tolerance with
+/// the RMS 10× below the maximum), and this step costs one energy evaluation instead of an
+/// assembly and a CG solve (docs/decisions.md). `None` — a full step follows — where the
+/// residual is beyond [`LOCAL_REACH`] × tolerance, the vertices are more than
+/// [`LOCAL_MAX_VERTICES`], their block is not positive definite, or the step does not lower
+/// the energy.
+#[allow(clippy::too_many_arguments)]
+fn local_step<'a>(
+    problem: &NewtonProblem<'a>,
+    params: &SolverParams,
+    hessian: &HessianMatrix,
+    x: &[Vector3<f64>],
+    rotations: &[Matrix3<f64>],
+    gradient: &[Vector3<f64>],
+    residual: f64,
+    energy_now: f64,
+) -> Option<Trial<'a>> {
+    if residual > LOCAL_REACH * params.tolerance {
+        return None;
+    }
+    let threshold = LOCAL_SHARE * params.tolerance * problem.energy.characteristic_force();
+    let hot: Vec<usize> = problem
+        .free
+        .iter()
+        .copied()
+        .filter(|&v| gradient[v].norm() > threshold)
+        .collect();
+    if hot.len() > LOCAL_MAX_VERTICES {
+        return None;
+    }
+    let dofs: Vec<usize> = hot
+        .iter()
+        .flat_map(|&v| {
+            let b = problem
+                .pattern
+                .vertex_block(v)
+                .expect("free vertices are not fixed");
+            [3 * b, 3 * b + 1, 3 * b + 2]
+        })
+        .collect();
+    let g = DVector::from_iterator(
+        dofs.len(),
+        hot.iter().flat_map(|&v| gradient[v].iter().copied()),
+    );
+    let s = -hessian
+        .principal_block(problem.pattern, &dofs)
+        .cholesky()?
+        .solve(&g);
+    // The quadratic model's decrease at its minimiser: ½ gᵀ H⁻¹ g.
+    let predicted = -0.5 * g.dot(&s);
+    let mut step = vec![0.0; problem.pattern.n_dofs()];
+    for (&dof, &value) in dofs.iter().zip(s.iter()) {
+        step[dof] = value;
+    }
+    let trial = Trial::new(problem, x, rotations, &step);
+    let slack = ENERGY_SLACK * energy_now.abs();
+    (energy_now - trial.energy + slack > ACCEPT * predicted.max(slack)).then_some(trial)
 }
 
 /// x + s over the free vertices with its rotations and energy, not yet accepted.

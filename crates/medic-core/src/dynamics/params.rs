@@ -131,6 +131,9 @@ pub struct SolveReport {
     pub linear_iterations: usize,
     /// Fresh numeric factorizations (Newton; 0 for XPBD).
     pub factorizations: usize,
+    /// Of the iterations, Newton's local steps on the few vertices that still hold the
+    /// residual (0 for XPBD).
+    pub local_steps: usize,
 }
 
 impl SolveReport {
@@ -145,6 +148,7 @@ impl SolveReport {
             time_history: Vec::new(),
             linear_iterations: 0,
             factorizations: 0,
+            local_steps: 0,
         }
     }
 
