@@ -31,9 +31,10 @@ def inverted_tets(mesh: medic.TetMesh, x: np.ndarray) -> int:
 def main() -> None:
     print(
         "| model | seed | visibility | registered solve | J_d | J_O + control | "
-        "control iteration | Newton its per solve (local steps) | inverted tets at the end |"
+        "control iteration | Newton its per solve (local steps) | steps (J_d fall-back) | "
+        "inverted tets at the end |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for model_name in MODELS:
         means = []
         for seed in SEEDS:
@@ -44,14 +45,15 @@ def main() -> None:
             means.append(t["control iteration"].mean())
             iterations = np.mean([r.solver["iterations"] for r in records])
             local = np.mean([r.solver["local_steps"] for r in records])
+            fallbacks = sum(bool(r.fallbacks) for r in records)
             mesh = assistant.simulator.mesh
             print(
                 f"| {model_name} | {seed} | "
                 + " | ".join(f"{c.mean():.1f} / {c.max():.1f}" for c in cells)
-                + f" | {iterations:.2f} ({local:.2f}) | "
+                + f" | {iterations:.2f} ({local:.2f}) | {len(records)} ({fallbacks}) | "
                 f"{inverted_tets(mesh, assistant.x)} of {mesh.n_tets} |"
             )
-        print(f"| {model_name} | mean | | | | | {np.mean(means):.1f} | | |")
+        print(f"| {model_name} | mean | | | | | {np.mean(means):.1f} | | | |")
 
 
 if __name__ == "__main__":
