@@ -105,7 +105,6 @@ pub(super) fn solve(
     let mut energy_now = problem.value(x, rotations);
     let energy_start = energy_now;
     report.record(residual, start.elapsed().as_secs_f64());
-    let n = pattern.n_dofs();
     let factorizations_before = linear.factorizations();
     let mut radius = f64::INFINITY;
     let assemble = |x: &[Vector3<f64>], rotations: &[Matrix3<f64>], curvature| {
@@ -131,15 +130,7 @@ pub(super) fn solve(
             report.local_steps += 1;
             trial
         } else {
-            let mut gradient_dofs = vec![0.0; n];
-            for &v in free {
-                let b = pattern
-                    .vertex_block(v)
-                    .expect("free vertices are not fixed");
-                for k in 0..3 {
-                    gradient_dofs[3 * b + k] = gradient[v][k];
-                }
-            }
+            let gradient_dofs = in_dof_order(pattern, free, &gradient);
             let hessian = assemble(x, rotations, Curvature::Exact);
             let mut accepted = None;
             for _ in 0..MAX_REJECTIONS {
@@ -183,6 +174,18 @@ pub(super) fn solve(
     }
     report.converged = residual <= params.tolerance;
     Ok((report, [energy_start, energy_now]))
+}
+
+/// The free vertices' rows of `per_vertex` as one vector in DOF order (zero elsewhere).
+fn in_dof_order(pattern: &HessianPattern, free: &[usize], per_vertex: &[Vector3<f64>]) -> Vec<f64> {
+    let mut dofs = vec![0.0; pattern.n_dofs()];
+    for &v in free {
+        let b = pattern
+            .vertex_block(v)
+            .expect("free vertices are not fixed");
+        dofs[3 * b..3 * b + 3].copy_from_slice(per_vertex[v].as_slice());
+    }
+    dofs
 }
 
 /// The forcing term η of a Newton system at dimensionless residual `residual`: after the step
