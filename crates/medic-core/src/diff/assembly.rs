@@ -4,7 +4,7 @@
 use std::cell::RefCell;
 
 use faer::sparse::SparseColMatRef;
-use nalgebra::{DMatrix, Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use super::pattern::{HessianPattern, EDGE_ENTRIES, TET_BLOCKS, TET_ENTRIES};
@@ -176,25 +176,6 @@ impl HessianMatrix {
                 y[j * n + row] = value;
             }
         }
-    }
-
-    /// The dense principal submatrix on `dofs` (DOF indices, in that order): entry (i, j) is
-    /// H̃[dofs[i], dofs[j]].
-    pub fn principal_block(&self, pattern: &HessianPattern, dofs: &[usize]) -> DMatrix<f64> {
-        let mut local = vec![usize::MAX; pattern.n_dofs()];
-        for (i, &dof) in dofs.iter().enumerate() {
-            local[dof] = i;
-        }
-        let mut block = DMatrix::zeros(dofs.len(), dofs.len());
-        for (i, &row) in dofs.iter().enumerate() {
-            for e in pattern.full_row_ptr[row]..pattern.full_row_ptr[row + 1] {
-                let j = local[pattern.full_col[e] as usize];
-                if j != usize::MAX {
-                    block[(i, j)] = self.values[pattern.full_slot[e] as usize];
-                }
-            }
-        }
-        block
     }
 
     /// Moves the coupled DOFs' columns to the right-hand side and sets their rows/columns to

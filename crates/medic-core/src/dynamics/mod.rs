@@ -7,6 +7,7 @@ mod colouring;
 pub mod constraints;
 mod energy;
 mod error;
+mod local_step;
 mod material;
 mod newton;
 mod params;

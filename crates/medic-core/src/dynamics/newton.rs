@@ -10,9 +10,10 @@
 //! the few vertices still above it ([`local_step`]).
 use std::time::Instant;
 
-use nalgebra::{DVector, Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector3};
 
 use super::constraints::Attachments;
+use super::local_step::local_step;
 use super::{ElasticEnergy, Method, SolveReport, SolverError, SolverParams};
 use crate::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
 
@@ -24,7 +25,7 @@ const MAX_FORCING: f64 = 0.1;
 /// How far below the residual tolerance the linear part of the next residual is aimed.
 const FORCING_MARGIN: f64 = 0.1;
 /// A step is accepted when the actual decrease is at least this fraction of the predicted one.
-const ACCEPT: f64 = 1e-4;
+pub(super) const ACCEPT: f64 = 1e-4;
 /// Below this ratio of actual to predicted decrease the radius shrinks to a quarter of the
 /// step; above `EXPAND` (with the step on the boundary) it doubles.
 const SHRINK: f64 = 0.25;
@@ -34,13 +35,8 @@ const MAX_REJECTIONS: usize = 30;
 /// Relative round-off slack on energy comparisons, which lets the last steps near the minimum
 /// through.
 const ENERGY_SLACK: f64 = 1e-13;
-/// A local step ([`local_step`]) is tried where the residual is at most this many times the
-/// tolerance, ...
-const LOCAL_REACH: f64 = 3.0;
-/// ... on the vertices whose residual exceeds this share of the tolerance, ...
-const LOCAL_SHARE: f64 = 0.5;
-/// ... when there are at most this many of them (it solves a dense system on their DOFs).
-const LOCAL_MAX_VERTICES: usize = 64;
+/// The most local steps ([`local_step`]) in a row before a full step.
+const LOCAL_RUN: usize = 4;
 
 /// What Newton needs besides the state: the energy, the pattern, which vertices are free and
 /// coupled, and the reusable linear solver.
@@ -55,12 +51,16 @@ pub(super) struct NewtonProblem<'a> {
 
 impl NewtonProblem<'_> {
     /// Total energy (J): elastic plus attachments.
-    fn value(&self, x: &[Vector3<f64>], rotations: &[Matrix3<f64>]) -> f64 {
+    pub(super) fn value(&self, x: &[Vector3<f64>], rotations: &[Matrix3<f64>]) -> f64 {
         self.energy.value(x, rotations) + self.attachments.map_or(0.0, |a| a.energy(x))
     }
 
     /// ∂(total energy)/∂x (N), one row per vertex.
-    fn gradient(&self, x: &[Vector3<f64>], rotations: &[Matrix3<f64>]) -> Vec<Vector3<f64>> {
+    pub(super) fn gradient(
+        &self,
+        x: &[Vector3<f64>],
+        rotations: &[Matrix3<f64>],
+    ) -> Vec<Vector3<f64>> {
         let mut gradient = self.energy.gradient(x, rotations);
         if let Some(attachments) = self.attachments {
             attachments.add_gradient(x, &mut gradient);
@@ -118,18 +118,19 @@ pub(super) fn solve(
             curvature,
         )
     };
-    // The last full step's exact Hessian, for a local step after it.
-    let mut last_hessian = None;
+    let mut local_run = 0;
     while residual > params.tolerance && report.iterations < params.max_iterations {
-        let local = last_hessian.take().and_then(|hessian| {
-            local_step(
-                problem, params, &hessian, x, rotations, &gradient, residual, energy_now,
-            )
-        });
-        let trial = if let Some(trial) = local {
+        let local = (local_run < LOCAL_RUN)
+            .then(|| local_step(problem, params, x, rotations, &gradient, residual))
+            .flatten();
+        if let Some(step) = local {
             report.local_steps += 1;
-            trial
+            local_run += 1;
+            x.copy_from_slice(&step.x);
+            rotations.copy_from_slice(&step.rotations);
+            energy_now -= step.decrease;
         } else {
+            local_run = 0;
             let gradient_dofs = in_dof_order(pattern, free, &gradient);
             let hessian = assemble(x, rotations, Curvature::Exact);
             let mut accepted = None;
@@ -158,14 +159,12 @@ pub(super) fn solve(
                     break;
                 }
             }
-            last_hessian = Some(hessian);
             let Some(trial) = accepted else {
                 // No decrease found: stay put (the caller sees the residual unchanged).
                 break;
             };
-            trial
-        };
-        energy_now = trial.accept(x, rotations);
+            energy_now = trial.accept(x, rotations);
+        }
         gradient = problem.gradient(x, rotations);
         residual = problem.residual(&gradient);
         report.iterations += 1;
@@ -197,68 +196,6 @@ fn in_dof_order(pattern: &HessianPattern, free: &[usize], per_vertex: &[Vector3<
 /// preconditioner then stops a few CG iterations earlier on the last Newton iteration.
 fn forcing(residual: f64, tolerance: f64) -> f64 {
     (FORCING_MARGIN * tolerance / residual).clamp(FORCING, MAX_FORCING)
-}
-
-/// After a full step, the Newton step restricted to the few vertices that still hold the
-/// residual, the others held: the last full step's exact Hessian on their DOFs, factored
-/// densely. Near the tolerance the residual sits on a handful of vertices (after one full step
-/// of a registered solve on the reconstructed P1 model, 1–10 of 1375 above the tolerance with
-/// the RMS 10× below the maximum), and this step costs one energy evaluation instead of an
-/// assembly and a CG solve (docs/decisions.md). `None` — a full step follows — where the
-/// residual is beyond [`LOCAL_REACH`] × tolerance, the vertices are more than
-/// [`LOCAL_MAX_VERTICES`], their block is not positive definite, or the step does not lower
-/// the energy.
-#[allow(clippy::too_many_arguments)]
-fn local_step<'a>(
-    problem: &NewtonProblem<'a>,
-    params: &SolverParams,
-    hessian: &HessianMatrix,
-    x: &[Vector3<f64>],
-    rotations: &[Matrix3<f64>],
-    gradient: &[Vector3<f64>],
-    residual: f64,
-    energy_now: f64,
-) -> Option<Trial<'a>> {
-    if residual > LOCAL_REACH * params.tolerance {
-        return None;
-    }
-    let threshold = LOCAL_SHARE * params.tolerance * problem.energy.characteristic_force();
-    let hot: Vec<usize> = problem
-        .free
-        .iter()
-        .copied()
-        .filter(|&v| gradient[v].norm() > threshold)
-        .collect();
-    if hot.len() > LOCAL_MAX_VERTICES {
-        return None;
-    }
-    let dofs: Vec<usize> = hot
-        .iter()
-        .flat_map(|&v| {
-            let b = problem
-                .pattern
-                .vertex_block(v)
-                .expect("free vertices are not fixed");
-            [3 * b, 3 * b + 1, 3 * b + 2]
-        })
-        .collect();
-    let g = DVector::from_iterator(
-        dofs.len(),
-        hot.iter().flat_map(|&v| gradient[v].iter().copied()),
-    );
-    let s = -hessian
-        .principal_block(problem.pattern, &dofs)
-        .cholesky()?
-        .solve(&g);
-    // The quadratic model's decrease at its minimiser: ½ gᵀ H⁻¹ g.
-    let predicted = -0.5 * g.dot(&s);
-    let mut step = vec![0.0; problem.pattern.n_dofs()];
-    for (&dof, &value) in dofs.iter().zip(s.iter()) {
-        step[dof] = value;
-    }
-    let trial = Trial::new(problem, x, rotations, &step);
-    let slack = ENERGY_SLACK * energy_now.abs();
-    (energy_now - trial.energy + slack > ACCEPT * predicted.max(slack)).then_some(trial)
 }
 
 /// x + s over the free vertices with its rotations and energy, not yet accepted.

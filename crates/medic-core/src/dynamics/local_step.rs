@@ -1,0 +1,366 @@
+//! Newton's local step (DESIGN.md §3 "Forward model"; docs/decisions.md): Newton's step on the
+//! few vertices that still hold the residual, the others held. After the first full step of a
+//! registered solve, tens of the model's vertices are still above the tolerance; most belong to
+//! nearly inverted tets, where the exact Hessian's rotation term (G⁻¹, eigenvalues 1/(σᵢ + σⱼ))
+//! changes fastest, so the full step's quadratic model served them worst. The step assembles
+//! the exact Hessian of the terms touching those vertices afresh at the current state (a dense
+//! block, three DOFs per vertex) and judges the step by the energy change of those terms alone:
+//! its cost grows with the vertices, not with the mesh.
+use faer::linalg::solvers::Solve;
+use faer::{Mat, Side};
+use nalgebra::{Matrix3, Vector3};
+
+use super::newton::{NewtonProblem, ACCEPT};
+use super::SolverParams;
+
+/// A local step is tried where the residual is at most this many times the tolerance, ...
+const LOCAL_REACH: f64 = 200.0;
+/// ... on the vertices whose residual exceeds this share of the tolerance, ...
+const LOCAL_SHARE: f64 = 0.5;
+/// ... when there are at most this many of them (a dense Cholesky of 3 × as many DOFs).
+const LOCAL_MAX_VERTICES: usize = 96;
+
+/// The state after an accepted local step.
+pub(super) struct LocalStep {
+    /// The moved state.
+    pub x: Vec<Vector3<f64>>,
+    /// polar(A_t) at it (changed on the tets at the moved vertices only).
+    pub rotations: Vec<Matrix3<f64>>,
+    /// How much lower the total energy is (J, > 0).
+    pub decrease: f64,
+}
+
+/// The terms of the energy that touch a set of vertices.
+struct Patch {
+    /// The vertices, and each vertex's position among them (`usize::MAX`: not in the patch).
+    vertices: Vec<usize>,
+    index: Vec<usize>,
+    tets: Vec<usize>,
+    edges: Vec<usize>,
+    /// The attachment terms with a vertex in the patch.
+    attachments: Vec<usize>,
+}
+
+impl Patch {
+    fn new(problem: &NewtonProblem, vertices: Vec<usize>, n_vertices: usize) -> Self {
+        let adjacency = problem.energy.adjacency();
+        let mut index = vec![usize::MAX; n_vertices];
+        for (i, &v) in vertices.iter().enumerate() {
+            index[v] = i;
+        }
+        let tets = sorted_unique(
+            vertices
+                .iter()
+                .flat_map(|&v| adjacency.tets(v).iter().map(|&(t, _)| t)),
+        );
+        let edges = sorted_unique(
+            vertices
+                .iter()
+                .flat_map(|&v| adjacency.edges(v).iter().map(|&(e, _)| e)),
+        );
+        let attachments = problem.attachments.map_or_else(Vec::new, |a| {
+            (0..a.terms().len())
+                .filter(|&t| {
+                    a.terms()[t]
+                        .vertices
+                        .iter()
+                        .any(|&v| index[v] != usize::MAX)
+                })
+                .collect()
+        });
+        Self {
+            vertices,
+            index,
+            tets,
+            edges,
+            attachments,
+        }
+    }
+
+    /// The exact Hessian (N/m) of the total energy on the patch's DOFs (vertex-major, x y z).
+    fn hessian(
+        &self,
+        problem: &NewtonProblem,
+        x: &[Vector3<f64>],
+        rotations: &[Matrix3<f64>],
+    ) -> Mat<f64> {
+        let n = 3 * self.vertices.len();
+        let mut h = Mat::<f64>::zeros(n, n);
+        let mut add = |a: usize, b: usize, block: &Matrix3<f64>| {
+            let (i, j) = (self.index[a], self.index[b]);
+            if i == usize::MAX || j == usize::MAX {
+                return;
+            }
+            for r in 0..3 {
+                for c in 0..3 {
+                    h[(3 * i + r, 3 * j + c)] += block[(r, c)];
+                }
+            }
+        };
+        let shape = &problem.energy.shape;
+        for &t in &self.tets {
+            let blocks = shape.hessian(x, t, &rotations[t], false);
+            for (i, &a) in shape.tets[t].iter().enumerate() {
+                for (j, &b) in shape.tets[t].iter().enumerate() {
+                    add(a, b, &blocks[i][j]);
+                }
+            }
+        }
+        let distance = &problem.energy.distance;
+        for &e in &self.edges {
+            let block = distance.hessian_block(x, e, false);
+            let [a, b] = distance.edges[e];
+            add(a, a, &block);
+            add(b, b, &block);
+            add(a, b, &-block);
+            add(b, a, &-block);
+        }
+        if let Some(attachments) = problem.attachments {
+            for &t in &self.attachments {
+                let term = &attachments.terms()[t];
+                for (i, &a) in term.vertices.iter().enumerate() {
+                    for (j, &b) in term.vertices.iter().enumerate() {
+                        let weight = term.stiffness * term.barycentric[i] * term.barycentric[j];
+                        add(a, b, &(Matrix3::identity() * weight));
+                    }
+                }
+            }
+        }
+        h
+    }
+
+    /// The total energy (J) of the terms touching the patch.
+    fn energy(
+        &self,
+        problem: &NewtonProblem,
+        x: &[Vector3<f64>],
+        rotations: &[Matrix3<f64>],
+    ) -> f64 {
+        let shape: f64 = self
+            .tets
+            .iter()
+            .map(|&t| problem.energy.shape.energy(x, t, &rotations[t]))
+            .sum();
+        let distance: f64 = self
+            .edges
+            .iter()
+            .map(|&e| problem.energy.distance.energy(x, e))
+            .sum();
+        let attachments: f64 = problem.attachments.map_or(0.0, |a| {
+            self.attachments
+                .iter()
+                .map(|&t| a.terms()[t].energy(x))
+                .sum()
+        });
+        shape + distance + attachments
+    }
+}
+
+/// The distinct items of `items`, sorted.
+fn sorted_unique(items: impl Iterator<Item = usize>) -> Vec<usize> {
+    let mut all: Vec<usize> = items.collect();
+    all.sort_unstable();
+    all.dedup();
+    all
+}
+
+/// Newton's step on the free vertices whose gradient exceeds [`LOCAL_SHARE`] × tolerance × F,
+/// the others held; `None` (a full step follows) where the residual is beyond [`LOCAL_REACH`]
+/// × tolerance, those vertices are more than [`LOCAL_MAX_VERTICES`], their Hessian block is not
+/// positive definite, or the step does not lower the energy.
+pub(super) fn local_step(
+    problem: &NewtonProblem,
+    params: &SolverParams,
+    x: &[Vector3<f64>],
+    rotations: &[Matrix3<f64>],
+    gradient: &[Vector3<f64>],
+    residual: f64,
+) -> Option<LocalStep> {
+    if residual > LOCAL_REACH * params.tolerance {
+        return None;
+    }
+    let threshold = LOCAL_SHARE * params.tolerance * problem.energy.characteristic_force();
+    let hot: Vec<usize> = problem
+        .free
+        .iter()
+        .copied()
+        .filter(|&v| gradient[v].norm() > threshold)
+        .collect();
+    if hot.is_empty() || hot.len() > LOCAL_MAX_VERTICES {
+        return None;
+    }
+    let patch = Patch::new(problem, hot, x.len());
+    let llt = patch.hessian(problem, x, rotations).llt(Side::Lower).ok()?;
+    let g = Mat::<f64>::from_fn(3 * patch.vertices.len(), 1, |i, _| {
+        gradient[patch.vertices[i / 3]][i % 3]
+    });
+    let s = -llt.solve(&g);
+    // The quadratic model's decrease at its minimiser: ½ gᵀ H⁻¹ g.
+    let predicted = -0.5 * (0..g.nrows()).map(|i| g[(i, 0)] * s[(i, 0)]).sum::<f64>();
+    let mut moved = x.to_vec();
+    for (i, &v) in patch.vertices.iter().enumerate() {
+        moved[v] += Vector3::new(s[(3 * i, 0)], s[(3 * i + 1, 0)], s[(3 * i + 2, 0)]);
+    }
+    let mut moved_rotations = rotations.to_vec();
+    for &t in &patch.tets {
+        moved_rotations[t] = problem.energy.shape.rotation(&moved, t, &rotations[t]);
+    }
+    let decrease =
+        patch.energy(problem, x, rotations) - patch.energy(problem, &moved, &moved_rotations);
+    (decrease > ACCEPT * predicted).then_some(LocalStep {
+        x: moved,
+        rotations: moved_rotations,
+        decrease,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::diff::HessianPattern;
+    use crate::dynamics::constraints::{Attachment, Attachments};
+    use crate::dynamics::{ElasticEnergy, Material};
+    use crate::mesh::{box_mesh, TetMesh};
+
+    /// A 20 × 15 × 10 mm box with a stiffness field, twisted and jittered (≈0.3 mm), fixed at
+    /// the bottom, with an attachment on every top face pulling its centroid 1 mm sideways.
+    struct Scene {
+        mesh: TetMesh,
+        energy: ElasticEnergy,
+        pattern: HessianPattern,
+        free: Vec<usize>,
+        is_coupled: Vec<bool>,
+        attachments: Attachments,
+        x: Vec<Vector3<f64>>,
+    }
+
+    impl Scene {
+        fn new() -> Self {
+            let mesh = box_mesh([0.02, 0.015, 0.01], 0.005).unwrap();
+            let material = Material {
+                distance_modulus: 3e3,
+                shape_modulus: 7e3,
+            };
+            let field: Vec<f64> = (0..mesh.tets().len())
+                .map(|t| 1.0 + 0.3 * (t as f64 * 0.7).sin())
+                .collect();
+            let energy = ElasticEnergy::new(&mesh, &material, &field);
+            let is_fixed: Vec<bool> = mesh.vertices().iter().map(|v| v.z == 0.0).collect();
+            let pattern = HessianPattern::new(&mesh, &is_fixed).unwrap();
+            let free = (0..mesh.n_vertices()).filter(|&v| !is_fixed[v]).collect();
+            let x = mesh
+                .vertices()
+                .iter()
+                .enumerate()
+                .map(|(i, v)| {
+                    let jitter = |k: usize| ((i * 7919 + k * 104729) % 1000) as f64 / 1000.0 - 0.5;
+                    let angle = 8.0 * v.z;
+                    Vector3::new(
+                        v.x * angle.cos() - v.y * angle.sin() + 6e-4 * jitter(0),
+                        v.x * angle.sin() + v.y * angle.cos() + 6e-4 * jitter(1),
+                        v.z * (1.0 - 0.1 * v.x / 0.02) + 6e-4 * jitter(2),
+                    )
+                })
+                .collect();
+            let terms = mesh
+                .surface_faces()
+                .iter()
+                .filter(|f| f.iter().all(|&v| mesh.vertices()[v].z == 0.01))
+                .map(|&f| Attachment {
+                    vertices: f,
+                    barycentric: [0.2, 0.3, 0.5],
+                    target: mesh.vertices()[f[0]] + Vector3::new(1e-3, 0.0, 0.0),
+                    stiffness: 50.0,
+                })
+                .collect();
+            Self {
+                is_coupled: vec![false; mesh.n_vertices()],
+                mesh,
+                energy,
+                pattern,
+                free,
+                attachments: Attachments::new(terms),
+                x,
+            }
+        }
+
+        fn problem(&self) -> NewtonProblem<'_> {
+            NewtonProblem {
+                energy: &self.energy,
+                pattern: &self.pattern,
+                free: &self.free,
+                is_coupled: &self.is_coupled,
+                attachments: Some(&self.attachments),
+            }
+        }
+
+        fn rotations(&self, x: &[Vector3<f64>]) -> Vec<Matrix3<f64>> {
+            let mut rotations = vec![Matrix3::identity(); self.mesh.tets().len()];
+            self.energy.update_rotations(x, &mut rotations);
+            rotations
+        }
+
+        /// A patch of free top vertices (attached and elastic terms both touch it).
+        fn patch(&self) -> Patch {
+            let vertices = self
+                .free
+                .iter()
+                .copied()
+                .filter(|&v| self.mesh.vertices()[v].z == 0.01)
+                .take(7)
+                .collect();
+            Patch::new(&self.problem(), vertices, self.mesh.n_vertices())
+        }
+    }
+
+    #[test]
+    fn patch_hessian_matches_central_differences_of_the_gradient() {
+        let scene = Scene::new();
+        let problem = scene.problem();
+        let patch = scene.patch();
+        let hessian = patch.hessian(&problem, &scene.x, &scene.rotations(&scene.x));
+        let h = 1e-7;
+        let (mut error, mut scale) = (0.0f64, 0.0f64);
+        for (j, &v) in patch.vertices.iter().enumerate() {
+            for k in 0..3 {
+                let mut plus = scene.x.clone();
+                let mut minus = scene.x.clone();
+                plus[v][k] += h;
+                minus[v][k] -= h;
+                let g_plus = problem.gradient(&plus, &scene.rotations(&plus));
+                let g_minus = problem.gradient(&minus, &scene.rotations(&minus));
+                for (i, &u) in patch.vertices.iter().enumerate() {
+                    for r in 0..3 {
+                        let numeric = (g_plus[u][r] - g_minus[u][r]) / (2.0 * h);
+                        let analytic = hessian[(3 * i + r, 3 * j + k)];
+                        error = error.max((numeric - analytic).abs());
+                        scale = scale.max(analytic.abs());
+                    }
+                }
+            }
+        }
+        println!("patch Hessian vs central differences: {error:e} of {scale:e} N/m");
+        assert!(error <= 1e-6 * scale, "{error:e} of {scale:e}");
+    }
+
+    #[test]
+    fn patch_energy_change_is_the_total_energy_change() {
+        let scene = Scene::new();
+        let problem = scene.problem();
+        let patch = scene.patch();
+        let mut moved = scene.x.clone();
+        for (i, &v) in patch.vertices.iter().enumerate() {
+            moved[v] += Vector3::new(1.0, -0.5, 0.3 * i as f64) * 2e-4;
+        }
+        let (before, after) = (scene.rotations(&scene.x), scene.rotations(&moved));
+        let local =
+            patch.energy(&problem, &moved, &after) - patch.energy(&problem, &scene.x, &before);
+        let total = problem.value(&moved, &after) - problem.value(&scene.x, &before);
+        println!("energy change: patch {local:e} J, total {total:e} J");
+        assert!(local.abs() > 0.0);
+        assert!(
+            (local - total).abs() <= 1e-10 * problem.value(&scene.x, &before),
+            "{local:e} against {total:e}"
+        );
+    }
+}
