@@ -12,6 +12,7 @@ use nalgebra::{Matrix3, Vector3};
 
 use super::newton::{NewtonProblem, ACCEPT};
 use super::SolverParams;
+use crate::diff::Curvature;
 
 /// A local step is tried where the residual is at most this many times the tolerance, ...
 const LOCAL_REACH: f64 = 200.0;
@@ -77,13 +78,16 @@ impl Patch {
         }
     }
 
-    /// The exact Hessian (N/m) of the total energy on the patch's DOFs (vertex-major, x y z).
+    /// The Hessian (N/m) of the total energy on the patch's DOFs (vertex-major, x y z), exact
+    /// or with each element's block PSD-projected.
     fn hessian(
         &self,
         problem: &NewtonProblem,
         x: &[Vector3<f64>],
         rotations: &[Matrix3<f64>],
+        curvature: Curvature,
     ) -> Mat<f64> {
+        let projected = curvature == Curvature::Projected;
         let n = 3 * self.vertices.len();
         let mut h = Mat::<f64>::zeros(n, n);
         let mut add = |a: usize, b: usize, block: &Matrix3<f64>| {
@@ -99,7 +103,7 @@ impl Patch {
         };
         let shape = &problem.energy.shape;
         for &t in &self.tets {
-            let blocks = shape.hessian(x, t, &rotations[t], false);
+            let blocks = shape.hessian(x, t, &rotations[t], projected);
             for (i, &a) in shape.tets[t].iter().enumerate() {
                 for (j, &b) in shape.tets[t].iter().enumerate() {
                     add(a, b, &blocks[i][j]);
@@ -108,7 +112,7 @@ impl Patch {
         }
         let distance = &problem.energy.distance;
         for &e in &self.edges {
-            let block = distance.hessian_block(x, e, false);
+            let block = distance.hessian_block(x, e, projected);
             let [a, b] = distance.edges[e];
             add(a, a, &block);
             add(b, b, &block);
@@ -166,8 +170,9 @@ fn sorted_unique(items: impl Iterator<Item = usize>) -> Vec<usize> {
 
 /// Newton's step on the free vertices whose gradient exceeds [`LOCAL_SHARE`] × tolerance × F,
 /// the others held; `None` (a full step follows) where the residual is beyond [`LOCAL_REACH`]
-/// × tolerance, those vertices are more than [`LOCAL_MAX_VERTICES`], their Hessian block is not
-/// positive definite, or the step does not lower the energy.
+/// × tolerance, those vertices are more than [`LOCAL_MAX_VERTICES`], or the step does not lower
+/// the energy. Where the exact block is not positive definite, the PSD-projected one gives the
+/// step (on the seed-1 phantom push, a full step less in one registered solve of six).
 pub(super) fn local_step(
     problem: &NewtonProblem,
     params: &SolverParams,
@@ -190,7 +195,16 @@ pub(super) fn local_step(
         return None;
     }
     let patch = Patch::new(problem, hot, x.len());
-    let llt = patch.hessian(problem, x, rotations).llt(Side::Lower).ok()?;
+    let llt = match patch
+        .hessian(problem, x, rotations, Curvature::Exact)
+        .llt(Side::Lower)
+    {
+        Ok(llt) => llt,
+        Err(_) => patch
+            .hessian(problem, x, rotations, Curvature::Projected)
+            .llt(Side::Lower)
+            .ok()?,
+    };
     let g = Mat::<f64>::from_fn(3 * patch.vertices.len(), 1, |i, _| {
         gradient[patch.vertices[i / 3]][i % 3]
     });
@@ -318,7 +332,12 @@ mod tests {
         let scene = Scene::new();
         let problem = scene.problem();
         let patch = scene.patch();
-        let hessian = patch.hessian(&problem, &scene.x, &scene.rotations(&scene.x));
+        let hessian = patch.hessian(
+            &problem,
+            &scene.x,
+            &scene.rotations(&scene.x),
+            Curvature::Exact,
+        );
         let h = 1e-7;
         let (mut error, mut scale) = (0.0f64, 0.0f64);
         for (j, &v) in patch.vertices.iter().enumerate() {

@@ -6,8 +6,9 @@
 //! convergence); where it is indefinite, CG stops at non-positive curvature (or follows it to
 //! the boundary from the first direction) and the region adapts to how well the model predicts
 //! the energy — a projected-Newton line search instead crept along such directions (≈4e-8 J per
-//! step, DESIGN.md §3). Close to the tolerance, a full step may be followed by a local one on
-//! the few vertices still above it ([`local_step`]).
+//! step, DESIGN.md §3). Where few vertices still hold the residual (after the first full step
+//! of a registered solve, typically), the next steps are local ones on those vertices alone
+//! ([`local_step`]), up to [`LOCAL_RUN`] in a row.
 use std::time::Instant;
 
 use nalgebra::{Matrix3, Vector3};
