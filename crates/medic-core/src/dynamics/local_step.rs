@@ -29,6 +29,9 @@ pub(super) struct LocalStep {
     pub rotations: Vec<Matrix3<f64>>,
     /// How much lower the total energy is (J, > 0).
     pub decrease: f64,
+    /// ∂(total energy)/∂x (N) at it, one row per vertex: the gradient before, updated on the
+    /// patch's terms.
+    pub gradient: Vec<Vector3<f64>>,
 }
 
 /// The terms of the energy that touch a set of vertices.
@@ -133,6 +136,42 @@ impl Patch {
         h
     }
 
+    /// Adds `sign` × the gradient (N) of the terms touching the patch at `x` to `gradient`
+    /// (the shape-matching term's ∂E_t/∂x_i = k_t C_{t,i}: R_t minimises E_t and Σ_i C_{t,i} =
+    /// 0).
+    fn add_gradient(
+        &self,
+        problem: &NewtonProblem,
+        x: &[Vector3<f64>],
+        rotations: &[Matrix3<f64>],
+        sign: f64,
+        gradient: &mut [Vector3<f64>],
+    ) {
+        let shape = &problem.energy.shape;
+        for &t in &self.tets {
+            let scale = sign * shape.stiffness[t];
+            let values = shape.values(x, t, &rotations[t]);
+            for (c, &v) in values.iter().zip(&shape.tets[t]) {
+                gradient[v] += c * scale;
+            }
+        }
+        let distance = &problem.energy.distance;
+        for &e in &self.edges {
+            let g = distance.gradient(x, e) * sign;
+            let [i, j] = distance.edges[e];
+            gradient[i] += g;
+            gradient[j] -= g;
+        }
+        if let Some(attachments) = problem.attachments {
+            for &t in &self.attachments {
+                let term = &attachments.terms()[t];
+                for (local, &v) in term.vertices.iter().enumerate() {
+                    gradient[v] += term.gradient(x, local) * sign;
+                }
+            }
+        }
+    }
+
     /// The total energy (J) of the terms touching the patch.
     fn energy(
         &self,
@@ -221,10 +260,17 @@ pub(super) fn local_step(
     }
     let decrease =
         patch.energy(problem, x, rotations) - patch.energy(problem, &moved, &moved_rotations);
-    (decrease > ACCEPT * predicted).then_some(LocalStep {
+    if decrease <= ACCEPT * predicted {
+        return None;
+    }
+    let mut moved_gradient = gradient.to_vec();
+    patch.add_gradient(problem, x, rotations, -1.0, &mut moved_gradient);
+    patch.add_gradient(problem, &moved, &moved_rotations, 1.0, &mut moved_gradient);
+    Some(LocalStep {
         x: moved,
         rotations: moved_rotations,
         decrease,
+        gradient: moved_gradient,
     })
 }
 
@@ -360,6 +406,30 @@ mod tests {
         }
         println!("patch Hessian vs central differences: {error:e} of {scale:e} N/m");
         assert!(error <= 1e-6 * scale, "{error:e} of {scale:e}");
+    }
+
+    #[test]
+    fn patch_gradient_update_gives_the_gradient_after_the_move() {
+        let scene = Scene::new();
+        let problem = scene.problem();
+        let patch = scene.patch();
+        let mut moved = scene.x.clone();
+        for (i, &v) in patch.vertices.iter().enumerate() {
+            moved[v] += Vector3::new(-0.4, 1.0, 0.2 * i as f64) * 2e-4;
+        }
+        let (before, after) = (scene.rotations(&scene.x), scene.rotations(&moved));
+        let mut updated = problem.gradient(&scene.x, &before);
+        patch.add_gradient(&problem, &scene.x, &before, -1.0, &mut updated);
+        patch.add_gradient(&problem, &moved, &after, 1.0, &mut updated);
+        let exact = problem.gradient(&moved, &after);
+        let scale = exact.iter().map(|g| g.norm()).fold(0.0, f64::max);
+        let error = updated
+            .iter()
+            .zip(&exact)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        println!("updated gradient: {error:e} of {scale:e} N");
+        assert!(error <= 1e-12 * scale, "{error:e} of {scale:e}");
     }
 
     #[test]

@@ -130,6 +130,7 @@ pub(super) fn solve(
             x.copy_from_slice(&step.x);
             rotations.copy_from_slice(&step.rotations);
             energy_now -= step.decrease;
+            gradient = step.gradient;
         } else {
             local_run = 0;
             let gradient_dofs = in_dof_order(pattern, free, &gradient);
@@ -165,8 +166,8 @@ pub(super) fn solve(
                 break;
             };
             energy_now = trial.accept(x, rotations);
+            gradient = problem.gradient(x, rotations);
         }
-        gradient = problem.gradient(x, rotations);
         residual = problem.residual(&gradient);
         report.iterations += 1;
         report.factorizations = linear.factorizations() - factorizations_before;
