@@ -63,14 +63,17 @@ def per_stage_ms(records: list[medic.StepRecord]) -> dict[str, np.ndarray]:
 
 def control_iteration(steps: int = STEPS, seeds: tuple[int, ...] = SEEDS) -> list[Row]:
     """One row per model: the mean over ``seeds`` of each push's mean control iteration (the
-    per-seed means, the largest step and the J_d fall-backs in the note)."""
+    per-seed means, the largest step, the registered solve's share and the J_d fall-backs in
+    the note)."""
     rows = []
     for name in MODELS:
-        means, largest, fallbacks, tets = [], 0.0, 0, 0
+        means, registration, largest, fallbacks, tets = [], [], 0.0, 0, 0
         for seed in seeds:
             assistant, records = push(name, steps, seed)
-            total = per_stage_ms(records)["control iteration"]
+            stages = per_stage_ms(records)
+            total = stages["control iteration"]
             means.append(float(total.mean()))
+            registration.append(float(stages["registration"].mean()))
             largest = max(largest, float(total.max()))
             fallbacks += sum(bool(r.fallbacks) for r in records)
             tets = assistant.simulator.mesh.n_tets
@@ -81,7 +84,8 @@ def control_iteration(steps: int = STEPS, seeds: tuple[int, ...] = SEEDS) -> lis
                 f"{name} ({tets} tets)",
                 f"mean over {len(seeds)} {steps}-step pushes (seeds {seeds[0]}–{seeds[-1]})",
                 float(np.mean(means)),
-                note=f"per seed {per_seed} ms; max {largest:.1f} ms; J_d fall-back in "
+                note=f"per seed {per_seed} ms; max {largest:.1f} ms; registered solve "
+                f"{np.mean(registration):.1f} ms per step (budget 15); J_d fall-back in "
                 f"{fallbacks} steps",
                 budget_ms=33.0,
                 tets=tets,
