@@ -209,7 +209,7 @@ impl ElasticEnergy {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::mesh::box_mesh;
 
@@ -236,9 +236,9 @@ mod tests {
         energy.value(x, &rotations)
     }
 
-    /// A box with a spatial stiffness field (as the simulated world's truth tissue has), its
-    /// energy and a deformed state.
-    fn deformed_box() -> (ElasticEnergy, Vec<Vector3<f64>>) {
+    /// A 20 × 15 × 10 mm box with a spatial stiffness field (as the simulated world's truth
+    /// tissue has), its energy and a deformed state (twisted, stretched, jittered ≈0.3 mm).
+    pub(crate) fn deformed_box() -> (TetMesh, ElasticEnergy, Vec<Vector3<f64>>) {
         let mesh = box_mesh([0.02, 0.015, 0.01], 0.005).unwrap();
         let material = Material {
             distance_modulus: 3e3,
@@ -248,7 +248,8 @@ mod tests {
             .map(|t| 1.0 + 0.3 * (t as f64 * 0.7).sin())
             .collect();
         let x = deformed_state(&mesh);
-        (ElasticEnergy::new(&mesh, &material, &field), x)
+        let energy = ElasticEnergy::new(&mesh, &material, &field);
+        (mesh, energy, x)
     }
 
     /// The largest |numeric − analytic| over every coordinate, relative to the largest
@@ -276,7 +277,7 @@ mod tests {
 
     #[test]
     fn gradient_matches_central_differences() {
-        let (energy, x) = deformed_box();
+        let (_, energy, x) = deformed_box();
         let mut rotations = vec![Matrix3::identity(); energy.shape.tets.len()];
         energy.update_rotations(&x, &mut rotations);
         let error =
@@ -288,7 +289,7 @@ mod tests {
     #[test]
     fn gauss_seidel_gradient_matches_central_differences() {
         // vertex_step sums the shape-matching part over edges, not tets (shape_edge_weight).
-        let (energy, x) = deformed_box();
+        let (_, energy, x) = deformed_box();
         let mut rotations = vec![Matrix3::identity(); energy.shape.tets.len()];
         energy.update_rotations(&x, &mut rotations);
         let rest_forces = energy.rest_forces(&rotations);

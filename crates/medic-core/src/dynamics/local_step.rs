@@ -279,11 +279,12 @@ mod tests {
     use super::*;
     use crate::diff::HessianPattern;
     use crate::dynamics::constraints::{Attachment, Attachments};
-    use crate::dynamics::{ElasticEnergy, Material};
-    use crate::mesh::{box_mesh, TetMesh};
+    use crate::dynamics::energy::tests::deformed_box;
+    use crate::dynamics::ElasticEnergy;
+    use crate::mesh::TetMesh;
 
-    /// A 20 × 15 × 10 mm box with a stiffness field, twisted and jittered (≈0.3 mm), fixed at
-    /// the bottom, with an attachment on every top face pulling its centroid 1 mm sideways.
+    /// [`deformed_box`] fixed at the bottom, with an attachment on every top face pulling a
+    /// point of it towards a target 1 mm beside the face's first corner.
     struct Scene {
         mesh: TetMesh,
         energy: ElasticEnergy,
@@ -296,32 +297,10 @@ mod tests {
 
     impl Scene {
         fn new() -> Self {
-            let mesh = box_mesh([0.02, 0.015, 0.01], 0.005).unwrap();
-            let material = Material {
-                distance_modulus: 3e3,
-                shape_modulus: 7e3,
-            };
-            let field: Vec<f64> = (0..mesh.tets().len())
-                .map(|t| 1.0 + 0.3 * (t as f64 * 0.7).sin())
-                .collect();
-            let energy = ElasticEnergy::new(&mesh, &material, &field);
+            let (mesh, energy, x) = deformed_box();
             let is_fixed: Vec<bool> = mesh.vertices().iter().map(|v| v.z == 0.0).collect();
             let pattern = HessianPattern::new(&mesh, &is_fixed).unwrap();
             let free = (0..mesh.n_vertices()).filter(|&v| !is_fixed[v]).collect();
-            let x = mesh
-                .vertices()
-                .iter()
-                .enumerate()
-                .map(|(i, v)| {
-                    let jitter = |k: usize| ((i * 7919 + k * 104729) % 1000) as f64 / 1000.0 - 0.5;
-                    let angle = 8.0 * v.z;
-                    Vector3::new(
-                        v.x * angle.cos() - v.y * angle.sin() + 6e-4 * jitter(0),
-                        v.x * angle.sin() + v.y * angle.cos() + 6e-4 * jitter(1),
-                        v.z * (1.0 - 0.1 * v.x / 0.02) + 6e-4 * jitter(2),
-                    )
-                })
-                .collect();
             let terms = mesh
                 .surface_faces()
                 .iter()
