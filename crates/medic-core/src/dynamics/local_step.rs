@@ -339,6 +339,15 @@ mod tests {
             rotations
         }
 
+        /// The state with the patch's i-th vertex moved by 0.2 mm × (d_x, d_y, i d_z).
+        fn moved(&self, patch: &Patch, direction: Vector3<f64>) -> Vec<Vector3<f64>> {
+            let mut moved = self.x.clone();
+            for (i, &v) in patch.vertices.iter().enumerate() {
+                moved[v] += Vector3::new(direction.x, direction.y, direction.z * i as f64) * 2e-4;
+            }
+            moved
+        }
+
         /// A patch of free top vertices (attached and elastic terms both touch it).
         fn patch(&self) -> Patch {
             let vertices = self
@@ -392,10 +401,7 @@ mod tests {
         let scene = Scene::new();
         let problem = scene.problem();
         let patch = scene.patch();
-        let mut moved = scene.x.clone();
-        for (i, &v) in patch.vertices.iter().enumerate() {
-            moved[v] += Vector3::new(-0.4, 1.0, 0.2 * i as f64) * 2e-4;
-        }
+        let moved = scene.moved(&patch, Vector3::new(-0.4, 1.0, 0.2));
         let (before, after) = (scene.rotations(&scene.x), scene.rotations(&moved));
         let mut updated = problem.gradient(&scene.x, &before);
         patch.add_gradient(&problem, &scene.x, &before, -1.0, &mut updated);
@@ -416,10 +422,7 @@ mod tests {
         let scene = Scene::new();
         let problem = scene.problem();
         let patch = scene.patch();
-        let mut moved = scene.x.clone();
-        for (i, &v) in patch.vertices.iter().enumerate() {
-            moved[v] += Vector3::new(1.0, -0.5, 0.3 * i as f64) * 2e-4;
-        }
+        let moved = scene.moved(&patch, Vector3::new(1.0, -0.5, 0.3));
         let (before, after) = (scene.rotations(&scene.x), scene.rotations(&moved));
         let local =
             patch.energy(&problem, &moved, &after) - patch.energy(&problem, &scene.x, &before);
