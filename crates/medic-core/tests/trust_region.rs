@@ -1,10 +1,13 @@
 //! The Steihaug–Toint trust-region step against direct references: the Newton step from a
 //! direct solve, the model value and M-norm from matrix products; Newton from a state whose
-//! exact Hessian is indefinite converging to the known minimum.
+//! exact Hessian is indefinite converging to the known minimum; where the exact Hessian has no
+//! Cholesky factor, the reusing solver's fresh step is the projected model's Newton step.
 mod common;
 
 use common::{coupled_box, squashed};
-use medic_core::diff::{steihaug, Curvature, Factorization, HessianMatrix, HessianPattern};
+use medic_core::diff::{
+    steihaug, Curvature, Factorization, HessianMatrix, HessianPattern, ReusingSolver,
+};
 use nalgebra::Vector3;
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -115,6 +118,50 @@ fn negative_curvature_is_detected_and_the_step_still_decreases_the_model() {
             assert!(step.radius.is_finite() && relative(norm, step.radius) <= 1e-9);
         }
     }
+}
+
+#[test]
+fn where_the_exact_hessian_has_no_factor_the_fresh_step_is_the_projected_models() {
+    let (mesh, sim, p) = coupled_box();
+    let x = squashed(&mesh);
+    let (pattern, exact) = sim.hessian(&x, &p, Curvature::Exact).unwrap();
+    let (_, projected) = sim.hessian(&x, &p, Curvature::Projected).unwrap();
+    assert!(Factorization::new(pattern, &exact).is_err());
+    let g = gradient(pattern.n_dofs());
+    // The reference: the projected model's Newton step by a direct f64 solve.
+    let mut newton: Vec<f64> = g.iter().map(|g| -g).collect();
+    Factorization::new(pattern, &projected)
+        .unwrap()
+        .solve_in_place(&mut newton);
+    let mut linear = ReusingSolver::default();
+    let step = linear
+        .trust_region_step(
+            pattern,
+            &exact,
+            || projected.clone(),
+            &g,
+            f64::INFINITY,
+            1e-12,
+        )
+        .unwrap();
+    // The exact attempt and the projected factor.
+    assert_eq!(linear.factorizations(), 2);
+    assert!(step.converged && !step.negative_curvature && !step.on_boundary);
+    let gap: f64 = step
+        .step
+        .iter()
+        .zip(&newton)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum();
+    let error = (gap / dot(&newton, &newton)).sqrt();
+    println!(
+        "fresh step after the breakdown vs the projected Newton step: relative error {error:e} \
+         ({} CG iterations)",
+        step.iterations
+    );
+    assert!(error <= 1e-9, "{error:e}");
+    let model = dot(&g, &step.step) + 0.5 * quadratic_form(pattern, &projected, &step.step);
+    assert!(relative(step.predicted_decrease, -model) <= 1e-9);
 }
 
 #[test]

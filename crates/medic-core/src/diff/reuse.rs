@@ -189,10 +189,12 @@ impl ReusingSolver {
     /// The trust-region Newton step for the model with gradient `gradient` (DOF order) and
     /// Hessian `matrix` within M-norm radius `radius` ([`steihaug`]), preconditioned by the
     /// stored factorization while it serves (a usable step within the policy's iterations). A
-    /// fresh preconditioner is the single-precision Cholesky of `matrix` or, where that breaks
-    /// down (not positive definite), of `positive_definite()` (the PSD-projected Hessian; in
-    /// double precision where single breaks down); its step is returned
-    /// wherever CG stopped (every CG iterate lowers the model).
+    /// fresh preconditioner is the single-precision Cholesky of `matrix`; where that breaks
+    /// down (not positive definite), it is that of `positive_definite()` (the PSD-projected
+    /// Hessian; in double precision where single breaks down), and this step is that of the
+    /// projected model (on the exact one, preconditioned by the projected factor, CG took
+    /// 4–8 iterations and the steps were predicted worse: DESIGN.md §3, docs/decisions.md).
+    /// The fresh step is returned wherever CG stopped (every CG iterate lowers the model).
     ///
     /// # Errors
     /// [`SolverError::NotPositiveDefinite`] when neither matrix can be factored.
@@ -206,10 +208,10 @@ impl ReusingSolver {
         tolerance: f64,
     ) -> Result<TrustRegionStep, SolverError> {
         let max_iterations = self.policy.max_iterations;
-        let step = |factor: &Factorization| {
+        let step = |model: &HessianMatrix, factor: &Factorization| {
             steihaug(
                 pattern,
-                matrix,
+                model,
                 factor,
                 gradient,
                 radius,
@@ -218,7 +220,7 @@ impl ReusingSolver {
             )
         };
         if let Some(factor) = self.stale() {
-            let reused = step(factor);
+            let reused = step(matrix, factor);
             if reused.is_usable() {
                 self.reused(Some(reused.iterations));
                 return Ok(reused);
@@ -226,14 +228,20 @@ impl ReusingSolver {
             self.reused(None);
         }
         self.factorizations += 1;
-        let factor = match Factorization::single(pattern, matrix) {
+        let (factor, fresh) = match Factorization::single(pattern, matrix) {
             Err(SolverError::NotPositiveDefinite(_)) => {
                 self.factorizations += 1;
-                Factorization::preconditioner(pattern, &positive_definite())?
+                let projected = positive_definite();
+                let factor = Factorization::preconditioner(pattern, &projected)?;
+                let fresh = step(&projected, &factor);
+                (factor, fresh)
             }
-            result => result?,
+            result => {
+                let factor = result?;
+                let fresh = step(matrix, &factor);
+                (factor, fresh)
+            }
         };
-        let fresh = step(&factor);
         self.factor = Some(factor);
         Ok(fresh)
     }

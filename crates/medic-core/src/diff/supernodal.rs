@@ -455,6 +455,24 @@ pub(super) mod tests {
     }
 
     #[test]
+    fn a_breakdown_in_a_leaf_stops_the_parallel_factorization_with_an_error() {
+        let mut a = grid_matrix(14, 13, 12);
+        // Column 0 (a corner of the grid: few neighbours, eliminated early by AMD) negative.
+        let k = a.symbolic().col_ptr()[0];
+        a.val_mut()[k] = -1.0;
+        let symbolic = SupernodalSymbolic::new(a.symbolic()).unwrap();
+        for threads in [1, 2] {
+            let result = on_threads(threads, || {
+                SupernodalCholesky::<f32>::new(&symbolic, a.as_ref())
+            });
+            assert!(
+                matches!(result, Err(SolverError::NotPositiveDefinite(_))),
+                "{threads} threads: {result:?}"
+            );
+        }
+    }
+
+    #[test]
     fn indefinite_matrix_is_reported() {
         let mut a = grid_matrix(4, 4, 2);
         let n = a.nrows();

@@ -4,7 +4,7 @@
 //! starts once its children are done. Each supernode is computed by the same sequence of dense
 //! operations whatever the schedule, so the factor is bit-for-bit the same for any rayon pool.
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Mutex, OnceLock};
+use std::sync::OnceLock;
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch};
@@ -216,7 +216,7 @@ pub fn factorize<T: FactorScalar>(
         .iter()
         .map(|&c| AtomicUsize::new(c))
         .collect();
-    let failed = Mutex::new(None);
+    let failed = AtomicUsize::new(NO_FAILURE);
     let run = Run {
         layout,
         schedule,
@@ -230,7 +230,8 @@ pub fn factorize<T: FactorScalar>(
             scope.spawn(move |scope| run.task(scope, task));
         }
     });
-    if let Some(column) = *failed.lock().expect("no task panicked") {
+    let column = failed.into_inner();
+    if column != NO_FAILURE {
         return Err(SolverError::NotPositiveDefinite(format!(
             "supernodal Cholesky failed: non-positive pivot at permuted column {column}"
         )));
@@ -250,15 +251,24 @@ struct Run<'a, T> {
     entries: &'a [T],
     blocks: &'a [OnceLock<Vec<T>>],
     waiting: &'a [AtomicUsize],
-    failed: &'a Mutex<Option<usize>>,
+    /// The permuted column of a non-positive pivot, once one is met ([`NO_FAILURE`] before).
+    failed: &'a AtomicUsize,
 }
+
+/// [`Run::failed`] while every pivot so far was positive.
+const NO_FAILURE: usize = usize::MAX;
 
 impl<'a, T: FactorScalar> Run<'a, T> {
     /// Factors the supernodes of `task`, then starts its parent task if it was the last one
-    /// that task waited for (not after a failed pivot: what is above it is never factored).
+    /// that task waited for. Once any task has met a non-positive pivot, every task stops at
+    /// its next supernode (the factorization has failed; on an indefinite Hessian, typically
+    /// in a small supernode of a nearly inverted tet's vertices, long before the root).
     fn task(self, scope: &rayon::Scope<'a>, task: usize) {
         let mut scratch = Scratch::default();
         for &s in self.schedule.tasks.get(task) {
+            if self.failed.load(Ordering::Relaxed) != NO_FAILURE {
+                return;
+            }
             match self.supernode(s, &mut scratch) {
                 Ok(block) => {
                     self.blocks[s]
@@ -266,7 +276,7 @@ impl<'a, T: FactorScalar> Run<'a, T> {
                         .expect("each supernode is factored once");
                 }
                 Err(column) => {
-                    *self.failed.lock().expect("no task panicked") = Some(column);
+                    self.failed.store(column, Ordering::Relaxed);
                     return;
                 }
             }
