@@ -1,7 +1,8 @@
 //! Newton's method on the energy (DESIGN.md §3 "Forward model"), stopping at the same
 //! dimensionless residual as XPBD: a trust-region method on the exact Hessian, each step by
 //! Steihaug–Toint CG preconditioned with the last factorization (of the exact Hessian where it
-//! is positive definite, else of the per-element PSD-projected one). Where the exact Hessian is
+//! is positive definite, else of the per-element PSD-projected one, and the step that makes
+//! that factor is then the projected model's). Where the exact Hessian is
 //! positive definite and the region large, the step is the Newton step (quadratic
 //! convergence); where it is indefinite, CG stops at non-positive curvature (or follows it to
 //! the boundary from the first direction) and the region adapts to how well the model predicts
