@@ -36,13 +36,14 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for model_name in MODELS:
-        means = []
+        means, registration = [], []
         for seed in SEEDS:
             assistant, records = push(model_name, seed=seed)
             t = per_stage_ms(records)
             j_o = t["objective"] + t["control"]
             cells = [t["visibility"], t["registration"], t["jacobian"], j_o, t["control iteration"]]
             means.append(t["control iteration"].mean())
+            registration.append(t["registration"].mean())
             iterations = np.mean([r.solver["iterations"] for r in records])
             local = np.mean([r.solver["local_steps"] for r in records])
             fallbacks = sum(bool(r.fallbacks) for r in records)
@@ -53,7 +54,10 @@ def main() -> None:
                 + f" | {iterations:.2f} ({local:.2f}) | {len(records)} ({fallbacks}) | "
                 f"{inverted_tets(mesh, assistant.x)} of {mesh.n_tets} |"
             )
-        print(f"| {model_name} | mean | | | | | {np.mean(means):.1f} | | | |")
+        print(
+            f"| {model_name} | mean | | {np.mean(registration):.1f} | | | {np.mean(means):.1f} "
+            "| | | |"
+        )
 
 
 if __name__ == "__main__":
