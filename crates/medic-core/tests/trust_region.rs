@@ -8,6 +8,8 @@ use common::{coupled_box, squashed};
 use medic_core::diff::{
     steihaug, Curvature, Factorization, HessianMatrix, HessianPattern, ReusingSolver,
 };
+use medic_core::dynamics::Simulator;
+use medic_core::mesh::TetMesh;
 use nalgebra::Vector3;
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -19,6 +21,34 @@ fn quadratic_form(pattern: &HessianPattern, matrix: &HessianMatrix, v: &[f64]) -
     let mut av = vec![0.0; v.len()];
     matrix.multiply(pattern, v, &mut av);
     dot(v, &av)
+}
+
+/// The Newton step −A⁻¹g of `matrix` by a direct f64 solve.
+fn direct_step(pattern: &HessianPattern, matrix: &HessianMatrix, g: &[f64]) -> Vec<f64> {
+    let mut step: Vec<f64> = g.iter().map(|g| -g).collect();
+    Factorization::new(pattern, matrix)
+        .unwrap()
+        .solve_in_place(&mut step);
+    step
+}
+
+/// ‖a − b‖ / ‖b‖.
+fn relative_distance(a: &[f64], b: &[f64]) -> f64 {
+    let gap: f64 = a.iter().zip(b).map(|(a, b)| (a - b).powi(2)).sum();
+    (gap / dot(b, b)).sqrt()
+}
+
+/// The pattern and the exact and projected Hessians of `sim` at the box squashed to a third of
+/// its height, where the exact one is indefinite.
+fn squashed_hessians<'s>(
+    sim: &'s Simulator,
+    mesh: &TetMesh,
+    p: &Vector3<f64>,
+) -> (&'s HessianPattern, HessianMatrix, HessianMatrix) {
+    let x = squashed(mesh);
+    let (pattern, exact) = sim.hessian(&x, p, Curvature::Exact).unwrap();
+    let (_, projected) = sim.hessian(&x, p, Curvature::Projected).unwrap();
+    (pattern, exact, projected)
 }
 
 /// A deterministic gradient with every DOF non-zero (N).
@@ -61,21 +91,12 @@ fn interior_step_is_the_newton_step_and_bounded_steps_end_on_the_boundary() {
     // The rest factor is a stale preconditioner for the pushed Hessian: CG needs iterations.
     let stale = Factorization::new(pattern, &at_rest).unwrap();
     let g = gradient(pattern.n_dofs());
-    let mut newton: Vec<f64> = g.iter().map(|g| -g).collect();
-    Factorization::new(pattern, &matrix)
-        .unwrap()
-        .solve_in_place(&mut newton);
+    let newton = direct_step(pattern, &matrix, &g);
 
     let step = steihaug(pattern, &matrix, &stale, &g, f64::INFINITY, 1e-12, 200);
     assert!(step.converged && !step.on_boundary && !step.negative_curvature);
     assert!(step.iterations > 1, "{} iterations", step.iterations);
-    let gap: f64 = step
-        .step
-        .iter()
-        .zip(&newton)
-        .map(|(a, b)| (a - b).powi(2))
-        .sum();
-    let error = (gap / dot(&newton, &newton)).sqrt();
+    let error = relative_distance(&step.step, &newton);
     println!("interior step vs direct Newton step: relative error {error:e}");
     assert!(error <= 1e-9, "{error:e}");
     let model = dot(&g, &step.step) + 0.5 * quadratic_form(pattern, &matrix, &step.step);
@@ -96,9 +117,7 @@ fn interior_step_is_the_newton_step_and_bounded_steps_end_on_the_boundary() {
 #[test]
 fn negative_curvature_is_detected_and_the_step_still_decreases_the_model() {
     let (mesh, sim, p) = coupled_box();
-    let x = squashed(&mesh);
-    let (pattern, exact) = sim.hessian(&x, &p, Curvature::Exact).unwrap();
-    let (_, projected) = sim.hessian(&x, &p, Curvature::Projected).unwrap();
+    let (pattern, exact, projected) = squashed_hessians(&sim, &mesh, &p);
     // The reference for indefiniteness: the exact Hessian has no Cholesky factor.
     assert!(Factorization::new(pattern, &exact).is_err());
     let preconditioner = Factorization::new(pattern, &projected).unwrap();
@@ -123,16 +142,11 @@ fn negative_curvature_is_detected_and_the_step_still_decreases_the_model() {
 #[test]
 fn where_the_exact_hessian_has_no_factor_the_fresh_step_is_the_projected_models() {
     let (mesh, sim, p) = coupled_box();
-    let x = squashed(&mesh);
-    let (pattern, exact) = sim.hessian(&x, &p, Curvature::Exact).unwrap();
-    let (_, projected) = sim.hessian(&x, &p, Curvature::Projected).unwrap();
+    let (pattern, exact, projected) = squashed_hessians(&sim, &mesh, &p);
     assert!(Factorization::new(pattern, &exact).is_err());
     let g = gradient(pattern.n_dofs());
     // The reference: the projected model's Newton step by a direct f64 solve.
-    let mut newton: Vec<f64> = g.iter().map(|g| -g).collect();
-    Factorization::new(pattern, &projected)
-        .unwrap()
-        .solve_in_place(&mut newton);
+    let newton = direct_step(pattern, &projected, &g);
     let mut linear = ReusingSolver::default();
     let step = linear
         .trust_region_step(
@@ -147,13 +161,7 @@ fn where_the_exact_hessian_has_no_factor_the_fresh_step_is_the_projected_models(
     // The exact attempt and the projected factor.
     assert_eq!(linear.factorizations(), 2);
     assert!(step.converged && !step.negative_curvature && !step.on_boundary);
-    let gap: f64 = step
-        .step
-        .iter()
-        .zip(&newton)
-        .map(|(a, b)| (a - b).powi(2))
-        .sum();
-    let error = (gap / dot(&newton, &newton)).sqrt();
+    let error = relative_distance(&step.step, &newton);
     println!(
         "fresh step after the breakdown vs the projected Newton step: relative error {error:e} \
          ({} CG iterations)",
@@ -186,9 +194,7 @@ fn newton_from_an_indefinite_start_reaches_the_rest_state() {
 #[test]
 fn negative_curvature_at_the_first_direction_goes_to_the_chosen_boundary() {
     let (mesh, sim, p) = coupled_box();
-    let x = squashed(&mesh);
-    let (pattern, exact) = sim.hessian(&x, &p, Curvature::Exact).unwrap();
-    let (_, projected) = sim.hessian(&x, &p, Curvature::Projected).unwrap();
+    let (pattern, exact, projected) = squashed_hessians(&sim, &mesh, &p);
     let preconditioner = Factorization::new(pattern, &projected).unwrap();
     let n = pattern.n_dofs();
     // A direction of negative curvature, found by plain CG on H s = −1, and the gradient
