@@ -193,7 +193,7 @@ impl ReusingSolver {
     /// down (not positive definite), it is that of `positive_definite()` (the PSD-projected
     /// Hessian; in double precision where single breaks down), and this step is that of the
     /// projected model (on the exact one, preconditioned by the projected factor, CG took
-    /// 4–8 iterations and the steps were predicted worse: DESIGN.md §3, docs/decisions.md).
+    /// 4–8 iterations and the steps were predicted worse: docs/decisions.md).
     /// The fresh step is returned wherever CG stopped (every CG iterate lowers the model).
     ///
     /// # Errors

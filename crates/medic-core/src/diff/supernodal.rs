@@ -457,7 +457,7 @@ pub(super) mod tests {
     #[test]
     fn a_breakdown_in_a_leaf_stops_the_parallel_factorization_with_an_error() {
         let mut a = grid_matrix(14, 13, 12);
-        // Column 0 (a corner of the grid: few neighbours, eliminated early by AMD) negative.
+        // Column 0 (a corner of the grid, with few neighbours) negative.
         let k = a.symbolic().col_ptr()[0];
         a.val_mut()[k] = -1.0;
         let symbolic = SupernodalSymbolic::new(a.symbolic()).unwrap();
