@@ -53,7 +53,8 @@ def test_registration_recovers_an_unmodelled_push(pushed_truth):
     print(f"cloud to surface: {fit_before * 1e3:.3f} mm -> {fit_after * 1e3:.3f} mm")
     assert fit_after <= 0.1e-3 and fit_before / fit_after >= 3.0
     # Vertex error: only the surface's normal motion is observable from geometry, so the
-    # interior and tangential error remain (measured ≈1.9×; issue 7 asks for 3×, not met).
+    # interior and tangential error remain (measured 1.84×, the visible vertices' error 0.455 mm
+    # RMS along the surface against 0.175 across it; issue 7 asks for 3×, not met).
     before = np.sqrt(np.mean(np.sum((mesh.vertices - x_truth) ** 2, axis=1)))
     after = np.sqrt(np.mean(np.sum((x - x_truth) ** 2, axis=1)))
     print(f"RMS vertex error: undeformed {before * 1e3:.3f} mm, registered {after * 1e3:.3f} mm")
