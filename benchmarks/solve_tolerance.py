@@ -43,6 +43,7 @@ def observation(assistant: medic.Assistant, world: PhantomWorld) -> medic.PointC
         visible,
         weight=params.registration_weight,
         max_outer_iterations=params.registration_iterations,
+        surfels=params.registration_surfels,
     )
 
 

@@ -505,6 +505,7 @@ class PointCloudObservation:
         weight: float = ...,
         max_distance: float | None = ...,
         max_outer_iterations: int = ...,
+        surfels: bool = ...,
     ) -> PointCloudObservation: ...
     @property
     def points(self) -> NDArray[np.float64]: ...
@@ -512,6 +513,8 @@ class PointCloudObservation:
     def dropped(self) -> int: ...
     @property
     def weight(self) -> float: ...
+    @property
+    def surfels(self) -> bool: ...
 
 @final
 class RegistrationReport:

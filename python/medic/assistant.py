@@ -114,6 +114,9 @@ class AssistantParams:
     last, so one suffices while the tissue moves little between frames."""
     registration_voxel: float = 0.001
     """The cloud is thinned to one point per voxel of this edge (m) before registration."""
+    registration_surfels: bool = True
+    """Fit the model to the cloud's surfels (discs on each point's neighbours) rather than to its
+    points (``PointCloudObservation(surfels=...)``)."""
     press_depth: float = 0.001
     approach_standoff: float = 0.01
     """Stand-off (m) before the approach along the normal; also the clearance APS requires
@@ -565,6 +568,7 @@ class Assistant:
                 visible,
                 weight=p.registration_weight,
                 max_outer_iterations=p.registration_iterations,
+                surfels=p.registration_surfels,
             )
             x = sim.solve(self.x, p_model, observation=observation)
             report, registration = sim.last_report, sim.last_registration_report

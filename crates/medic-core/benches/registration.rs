@@ -18,7 +18,7 @@ fn registration(c: &mut Criterion) {
     let cloud = scenario.cloud(&x_truth, 4);
     let scene = RaycastScene::with_state(&scenario.mesh, &scenario.x).unwrap();
     let visible = scene.visible_faces(&endoscope(), None, 4).unwrap();
-    let observation = PointCloudObservation::new(cloud, visible, 1.0, None, 1).unwrap();
+    let observation = PointCloudObservation::new(cloud, visible, 1.0, None, 1, false).unwrap();
     let mut model = scenario.coupled(Method::Newton);
     let mut group = c.benchmark_group("registration");
     group.bench_function("registered 0.8 mm step", |b| {

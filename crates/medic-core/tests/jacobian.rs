@@ -6,7 +6,7 @@ use common::{
     box_scene, centroid, coupled_box, direct_jacobian, simulator, squashed, top_face_near,
 };
 use medic_core::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
-use medic_core::dynamics::constraints::{Attachment, Attachments};
+use medic_core::dynamics::constraints::{Attachment, Attachments, Disc};
 use medic_core::dynamics::{Method, Simulator, SolverError, JACOBIAN_TOLERANCE};
 use nalgebra::{Matrix3, Vector3};
 
@@ -126,8 +126,9 @@ fn exact_hessian_matches_differences_of_the_gradient() {
 
 #[test]
 fn attachment_terms_add_their_hessian_to_the_lower_triangle() {
-    // Soft attachments on every surface face (some touch the fixed bottom): the assembled
-    // matrix with them minus without them against differences of their gradient.
+    // Soft attachments on every surface face (some touch the fixed bottom): points, discs the
+    // material point lies over (radius 1 m) and discs whose rim is nearest it (1 mm); the
+    // assembled matrix with them minus without them against differences of their gradient.
     let (mesh, fixed) = box_scene();
     let sim = simulator(&mesh, &fixed, Method::Newton);
     let energy = sim.energy_terms();
@@ -145,6 +146,10 @@ fn attachment_terms_add_their_hessian_to_the_lower_triangle() {
                 0.5 - 0.01 * (i % 5) as f64,
             ],
             target: Vector3::new(0.001, -0.002, 0.003),
+            disc: [None, Some(1.0), Some(1e-3)][i % 3].map(|radius| Disc {
+                normal: Vector3::new(0.3, -0.2 + 0.1 * (i % 4) as f64, 1.0).normalize(),
+                radius,
+            }),
             stiffness: 10.0 + (i % 3) as f64,
         })
         .collect();

@@ -9,7 +9,8 @@ use crate::error::to_py;
 
 /// A point cloud (world frame, m) and the surface faces the camera sees, for
 /// `Simulator.solve(x_prev, p, observation=...)`. Non-finite points are dropped (counted in
-/// `dropped`).
+/// `dropped`). With `surfels` (the default) the model samples are pulled onto a disc fitted to
+/// each point's 10 nearest neighbours instead of onto the nearest point.
 #[pyclass(name = "PointCloudObservation", module = "medic", frozen)]
 pub struct PyPointCloudObservation {
     pub(crate) inner: PointCloudObservation,
@@ -18,19 +19,29 @@ pub struct PyPointCloudObservation {
 #[pymethods]
 impl PyPointCloudObservation {
     #[new]
-    #[pyo3(signature = (points, visible, *, weight = 1.0, max_distance = None, max_outer_iterations = 10))]
+    #[pyo3(signature = (
+        points, visible, *, weight = 1.0, max_distance = None, max_outer_iterations = 10,
+        surfels = true
+    ))]
     fn new(
         points: &Bound<'_, PyAny>,
         visible: &Bound<'_, PyAny>,
         weight: f64,
         max_distance: Option<f64>,
         max_outer_iterations: usize,
+        surfels: bool,
     ) -> PyResult<Self> {
         let points = arrays::raw_points(points, "points", Arg::Parameter)?;
         let visible = arrays::face_mask(visible, "visible", Arg::Parameter)?;
-        let inner =
-            PointCloudObservation::new(points, visible, weight, max_distance, max_outer_iterations)
-                .map_err(to_py)?;
+        let inner = PointCloudObservation::new(
+            points,
+            visible,
+            weight,
+            max_distance,
+            max_outer_iterations,
+            surfels,
+        )
+        .map_err(to_py)?;
         Ok(Self { inner })
     }
 
@@ -50,6 +61,12 @@ impl PyPointCloudObservation {
     #[getter]
     fn weight(&self) -> f64 {
         self.inner.weight
+    }
+
+    /// Whether model samples are pulled onto surfels rather than points.
+    #[getter]
+    fn surfels(&self) -> bool {
+        self.inner.surfels
     }
 }
 

@@ -288,8 +288,9 @@ def aps(case: Case, *, quick: bool, repeats: int) -> list[Row]:
 
 
 def registration(case: Case, *, quick: bool, repeats: int) -> list[Row]:
-    """One registered 0.8 mm step (one correspondence round, as the loop runs it) to the
-    exact surface points a truth that took the same step shows the endoscope at stride 4."""
+    """One registered 0.8 mm step (one correspondence round to the cloud's points, as the loop
+    runs it) to the exact surface points a truth that took the same step shows the endoscope
+    at stride 4."""
     truth = case.simulator()
     p = case.p + STEP
     x_truth = truth.solve(case.x, p)
@@ -298,7 +299,7 @@ def registration(case: Case, *, quick: bool, repeats: int) -> list[Row]:
     corners = x_truth[case.mesh.surface_faces[hits.face[seen]]]
     cloud = np.einsum("pi,pij->pj", hits.barycentric[seen], corners)
     visible = RaycastScene(case.mesh, case.x).visible_faces(case.camera, stride=VISIBILITY_STRIDE)
-    observation = PointCloudObservation(cloud, visible, max_outer_iterations=1)
+    observation = PointCloudObservation(cloud, visible, max_outer_iterations=1, surfels=False)
     model = case.simulator()
     return [
         Row(

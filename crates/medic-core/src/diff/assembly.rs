@@ -81,12 +81,17 @@ impl HessianMatrix {
             // assembly: a buffer of its own.
             Err(_) => element_values(&mut vec![0.0; len]),
         });
-        for (vertices, weights) in attachments.map_or(&[][..], Attachments::hessian_weights) {
-            for (i, &a) in vertices.iter().enumerate() {
-                for (j, &b) in vertices.iter().enumerate() {
-                    pattern.add_scaled_identity(&mut values, a, b, weights[i][j]);
+        if let Some(attachments) = attachments {
+            for (vertices, weights) in attachments.hessian_weights() {
+                for (i, &a) in vertices.iter().enumerate() {
+                    for (j, &b) in vertices.iter().enumerate() {
+                        pattern.add_scaled_identity(&mut values, a, b, weights[i][j]);
+                    }
                 }
             }
+            attachments.for_each_disc_block(x, |a, b, block| {
+                pattern.add_block(&mut values, a, b, block);
+            });
         }
         let mut matrix = Self {
             values,

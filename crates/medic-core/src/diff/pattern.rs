@@ -2,6 +2,7 @@
 //! compressed columns) and its symbolic Cholesky, built once per mesh and attachment; coupled
 //! vertices keep their rows (set to identity at assembly) so every coupling reuses it.
 use faer::sparse::SymbolicSparseColMat;
+use nalgebra::Matrix3;
 
 use super::SupernodalSymbolic;
 use crate::dynamics::SolverError;
@@ -196,6 +197,17 @@ impl HessianPattern {
         if ra >= cb {
             for r in 0..3 {
                 values[self.slot(3 * ra + r, 3 * cb + r)] += w;
+            }
+        }
+    }
+
+    /// Adds `block` (rows of vertex a, columns of vertex b) to `values` where it lies in the
+    /// lower triangle (nothing on fixed vertices), as [`HessianPattern::add_scaled_identity`]
+    /// does: for a symmetric term whose (b, a) block is the transpose, add both.
+    pub(super) fn add_block(&self, values: &mut [f64], a: usize, b: usize, block: &Matrix3<f64>) {
+        for (entry, &slot) in self.block_slots(a, b).iter().enumerate() {
+            if slot != NO_SLOT {
+                values[slot as usize] += block[(entry / 3, entry % 3)];
             }
         }
     }

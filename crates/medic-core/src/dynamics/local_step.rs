@@ -124,13 +124,7 @@ impl Patch {
         }
         if let Some(attachments) = problem.attachments {
             for &t in &self.attachments {
-                let term = &attachments.terms()[t];
-                for (i, &a) in term.vertices.iter().enumerate() {
-                    for (j, &b) in term.vertices.iter().enumerate() {
-                        let weight = term.stiffness * term.barycentric[i] * term.barycentric[j];
-                        add(a, b, &(Matrix3::identity() * weight));
-                    }
-                }
+                attachments.terms()[t].for_each_block(x, &mut add);
             }
         }
         h
@@ -309,6 +303,7 @@ mod tests {
                     vertices: f,
                     barycentric: [0.2, 0.3, 0.5],
                     target: mesh.vertices()[f[0]] + Vector3::new(1e-3, 0.0, 0.0),
+                    disc: None,
                     stiffness: 50.0,
                 })
                 .collect();

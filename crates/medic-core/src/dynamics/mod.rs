@@ -23,3 +23,4 @@ pub use material::Material;
 pub use params::{Method, SolveReport, SolverParams};
 pub use polar::{polar_rotation, polar_rotation_step};
 pub use simulator::{Simulator, JACOBIAN_TOLERANCE, OUTER_TOLERANCE};
+pub(crate) use symmetric_eigen::symmetric_eigen;

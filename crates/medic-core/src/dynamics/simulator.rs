@@ -293,7 +293,7 @@ impl Simulator {
         }
         // The cloud's KD-tree (one thread) is built while the start is computed.
         let (index, start) = rayon::join(
-            || CloudIndex::new(&observation.points),
+            || CloudIndex::new(&observation.points, observation.surfels),
             || self.start(x_prev, p),
         );
         let mut x = start?;
@@ -304,10 +304,17 @@ impl Simulator {
         let sample_stiffness =
             observation.weight * self.energy.characteristic_force() / self.mesh.mean_edge_length();
         let mut last = None;
+        let mut held = vec![None; observation.points.len()];
         for _ in 0..observation.max_outer_iterations {
             let Some(index) = &index else { break };
-            let (terms, counts) =
-                chamfer_attachments(&self.mesh, &x, observation, index, sample_stiffness)?;
+            let (terms, counts) = chamfer_attachments(
+                &self.mesh,
+                &x,
+                observation,
+                index,
+                sample_stiffness,
+                &mut held,
+            )?;
             if terms.is_empty() {
                 break;
             }

@@ -1,6 +1,6 @@
 //! Chamfer correspondences at a state: each fixed sample on a visible face to its nearest cloud
-//! point (KD-tree), and each cloud point to its closest point on the visible surface (BVH),
-//! turned into soft attachments.
+//! point or surfel (KD-tree), and each cloud point to its closest point on the visible surface
+//! (BVH), turned into soft attachments.
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::Vector3;
 use parry3d_f64::math::Vector;
@@ -8,8 +8,9 @@ use parry3d_f64::query::PointQueryWithLocation;
 use parry3d_f64::shape::TriMesh;
 use rayon::prelude::*;
 
+use super::surfels::Surfels;
 use super::{PointCloudObservation, RegistrationError};
-use crate::dynamics::constraints::{Attachment, Attachments};
+use crate::dynamics::constraints::{Attachment, Attachments, Disc};
 use crate::mesh::TetMesh;
 
 /// Barycentric coordinates of the model samples on each visible face: the centroid and the
@@ -24,31 +25,54 @@ pub const FACE_SAMPLES: [[f64; 3]; 4] = [
 /// The fewest nearest-point queries per rayon task (each takes about a microsecond).
 const QUERIES_PER_TASK: usize = 256;
 
-/// A KD-tree over the cloud, built once per observation.
+/// A KD-tree over the cloud, and its surfels if asked for, built once per observation.
 pub struct CloudIndex {
     tree: ImmutableKdTree<f64, 3>,
     points: Vec<Vector3<f64>>,
+    surfels: Option<Surfels>,
 }
 
 impl CloudIndex {
-    /// Indexes `points` (m); `None` when there are none.
-    pub fn new(points: &[Vector3<f64>]) -> Option<Self> {
+    /// Indexes `points` (m), fitting a surfel to each if `surfels`; `None` when there are
+    /// none.
+    pub fn new(points: &[Vector3<f64>], surfels: bool) -> Option<Self> {
         if points.is_empty() {
             return None;
         }
         let coordinates: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
+        let tree = ImmutableKdTree::new_from_slice(&coordinates);
+        let surfels = surfels.then(|| Surfels::fit(&tree, points));
         Some(Self {
-            tree: ImmutableKdTree::new_from_slice(&coordinates),
+            tree,
             points: points.to_vec(),
+            surfels,
         })
     }
 
-    /// The cloud point nearest `query`.
-    pub fn nearest(&self, query: &Vector3<f64>) -> Vector3<f64> {
+    /// The surfel of cloud point `j`, if surfels were fitted and it has one.
+    fn surfel(&self, j: usize) -> Option<Disc> {
+        self.surfels.as_ref().and_then(|s| s.disc(j))
+    }
+
+    /// What `query` is pulled onto: the cloud point nearest it, or with surfels the centre and
+    /// disc of the surfel nearest it.
+    pub fn nearest(&self, query: &Vector3<f64>) -> (Vector3<f64>, Option<Disc>) {
         let hit = self
             .tree
             .nearest_one::<SquaredEuclidean>(&[query.x, query.y, query.z]);
-        self.points[hit.item as usize]
+        let nearest = hit.item as usize;
+        match &self.surfels {
+            None => (self.points[nearest], None),
+            Some(surfels) => {
+                let j = surfels.nearest(
+                    &self.tree,
+                    &self.points,
+                    query,
+                    (nearest, hit.distance.sqrt()),
+                );
+                (self.points[j], surfels.disc(j))
+            }
+        }
     }
 }
 
@@ -64,6 +88,13 @@ pub struct ChamferCounts {
 /// The Chamfer terms at state `x` as attachments. `sample_stiffness` (N/m) is the stiffness per
 /// model sample; each direction's terms share `samples × sample_stiffness` equally.
 ///
+/// Model samples are pulled onto the nearest cloud point or surfel. Cloud points are paired with
+/// material points on the visible surface: with surfels, each point's surfel pulls the material
+/// point, and `held[j]` (one per cloud point, `None` at first) keeps cloud point j's material
+/// point from the last call where that one lies closer to the surfel than the point's
+/// projection does; so every re-pairing lowers the energy, as nearest points do without
+/// surfels.
+///
 /// # Errors
 /// [`RegistrationError::InvalidMask`] when the visibility mask does not have one entry per
 /// surface face.
@@ -73,6 +104,7 @@ pub fn chamfer_attachments(
     observation: &PointCloudObservation,
     index: &CloudIndex,
     sample_stiffness: f64,
+    held: &mut [Option<SurfacePoint>],
 ) -> Result<(Attachments, ChamferCounts), RegistrationError> {
     let faces = mesh.surface_faces();
     if observation.visible.len() != faces.len() {
@@ -91,14 +123,12 @@ pub fn chamfer_attachments(
     if visible.is_empty() {
         return Ok((Attachments::default(), ChamferCounts::default()));
     }
-    let close = |a: &Vector3<f64>, b: &Vector3<f64>| {
-        observation.max_distance.is_none_or(|d| (a - b).norm() <= d)
-    };
+    let close = |gap: f64| observation.max_distance.is_none_or(|d| gap <= d);
     // Queries in parallel, collected in input order (the same terms for any thread count);
     // the visible surface's BVH (one thread) is built meanwhile.
-    // Each pair: (index into `visible`, barycentric coordinates, target).
+    // Each pair: (index into `visible`, barycentric coordinates, target, its disc if any).
     let (model_to_cloud, surface) = rayon::join(
-        || -> Vec<(usize, [f64; 3], Vector3<f64>)> {
+        || -> Vec<Pair> {
             visible
                 .par_iter()
                 .enumerate()
@@ -107,24 +137,40 @@ pub fn chamfer_attachments(
                     FACE_SAMPLES.into_iter().filter_map(move |barycentric| {
                         let sample: Vector3<f64> =
                             (0..3).map(|i| x[face[i]] * barycentric[i]).sum();
-                        let target = index.nearest(&sample);
-                        close(&sample, &target).then_some((f, barycentric, target))
+                        let (target, disc) = index.nearest(&sample);
+                        let gap = disc.map_or(sample - target, |d| d.offset(&target, &sample));
+                        close(gap.norm()).then_some((f, barycentric, target, disc))
                     })
                 })
                 .collect()
         },
         || visible_surface(x, &visible),
     );
-    let cloud_to_model: Vec<(usize, [f64; 3], Vector3<f64>)> = index
+    let material_point = |(f, barycentric): SurfacePoint| -> Vector3<f64> {
+        (0..3).map(|i| x[visible[f][i]] * barycentric[i]).sum()
+    };
+    let cloud_to_model: Vec<Pair> = index
         .points
         .par_iter()
+        .zip(held.par_iter_mut())
+        .enumerate()
         .with_min_len(QUERIES_PER_TASK)
-        .filter_map(|q| {
-            let (projection, (triangle, location)) =
+        .filter_map(|(j, (q, held))| {
+            let (_, (triangle, location)) =
                 surface.project_local_point_and_get_location(Vector::new(q.x, q.y, q.z), false);
-            let point = Vector3::new(projection.point.x, projection.point.y, projection.point.z);
-            let barycentric = location.barycentric_coordinates()?;
-            close(&point, q).then_some((triangle as usize, barycentric, *q))
+            let mut pair = (triangle as usize, location.barycentric_coordinates()?);
+            let disc = index.surfel(j);
+            let gap = |pair| {
+                let point = material_point(pair);
+                disc.map_or(point - q, |d| d.offset(q, &point)).norm()
+            };
+            if let Some(previous) = *held {
+                if disc.is_some() && gap(previous) < gap(pair) {
+                    pair = previous;
+                }
+            }
+            *held = Some(pair);
+            close(gap(pair)).then_some((pair.0, pair.1, *q, disc))
         })
         .collect();
     let samples = (visible.len() * FACE_SAMPLES.len()) as f64;
@@ -136,11 +182,12 @@ pub fn chamfer_attachments(
     let (mut terms, mut face_of) = (Vec::with_capacity(n_terms), Vec::with_capacity(n_terms));
     for pairs in [model_to_cloud, cloud_to_model] {
         let stiffness = sample_stiffness * samples / pairs.len().max(1) as f64;
-        for (f, barycentric, target) in pairs {
+        for (f, barycentric, target, disc) in pairs {
             terms.push(Attachment {
                 vertices: visible[f],
                 barycentric,
                 target,
+                disc,
                 stiffness,
             });
             face_of.push(f);
@@ -151,6 +198,14 @@ pub fn chamfer_attachments(
         counts,
     ))
 }
+
+/// A material point on the visible surface: index into the visible faces, barycentric
+/// coordinates.
+pub type SurfacePoint = (usize, [f64; 3]);
+
+/// A Chamfer pair: index into the visible faces, barycentric coordinates of the material point,
+/// the target (m), and the disc around it if the target is a surfel.
+type Pair = (usize, [f64; 3], Vector3<f64>, Option<Disc>);
 
 /// The visible faces at state `x` as a parry triangle mesh (its triangle i is `visible[i]`).
 fn visible_surface(x: &[Vector3<f64>], visible: &[[usize; 3]]) -> TriMesh {

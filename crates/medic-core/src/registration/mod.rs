@@ -5,7 +5,10 @@
 mod correspondence;
 mod error;
 mod observation;
+mod surfels;
 
-pub use correspondence::{chamfer_attachments, ChamferCounts, CloudIndex, FACE_SAMPLES};
+pub use correspondence::{
+    chamfer_attachments, ChamferCounts, CloudIndex, SurfacePoint, FACE_SAMPLES,
+};
 pub use error::RegistrationError;
 pub use observation::{PointCloudObservation, RegistrationReport};

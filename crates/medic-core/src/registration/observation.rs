@@ -21,6 +21,10 @@ pub struct PointCloudObservation {
     pub max_distance: Option<f64>,
     /// Cap on the outer (correspondence) iterations.
     pub max_outer_iterations: usize,
+    /// Whether the model samples are pulled onto the cloud's surfels (a disc fitted to each
+    /// point's neighbours) rather than onto its points: the fit then slides freely along the
+    /// observed surface.
+    pub surfels: bool,
 }
 
 impl PointCloudObservation {
@@ -35,6 +39,7 @@ impl PointCloudObservation {
         weight: f64,
         max_distance: Option<f64>,
         max_outer_iterations: usize,
+        surfels: bool,
     ) -> Result<Self, RegistrationError> {
         if !(weight.is_finite() && weight >= 0.0) {
             return Err(RegistrationError::InvalidParameter(format!(
@@ -66,6 +71,7 @@ impl PointCloudObservation {
             weight,
             max_distance,
             max_outer_iterations,
+            surfels,
         })
     }
 }

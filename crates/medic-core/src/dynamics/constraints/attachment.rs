@@ -1,7 +1,43 @@
-//! Soft point attachments: a material point s(x) = Σ_i b_i x_{v_i} on a surface triangle pulled
-//! toward a fixed target q with stiffness k, E = ½ k |s(x) − q|² (the Chamfer terms of the
-//! registration, DESIGN.md §4, with their correspondences held).
-use nalgebra::Vector3;
+//! Soft attachments: a material point s(x) = Σ_i b_i x_{v_i} on a surface triangle pulled onto
+//! a fixed target — a point q, or a flat disc D (a surfel of the cloud) — with stiffness k,
+//! E = ½ k dist(s(x), target)² (the Chamfer terms of the registration, DESIGN.md §4, with their
+//! correspondences held).
+use nalgebra::{Matrix3, Vector3};
+
+/// A flat disc target: the attachment's `target` is its centre.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Disc {
+    /// Unit normal.
+    pub normal: Vector3<f64>,
+    /// Radius (m, ≥ 0).
+    pub radius: f64,
+}
+
+impl Disc {
+    /// `point` − (the point of the disc centred at `centre` nearest it) (m).
+    pub fn offset(&self, centre: &Vector3<f64>, point: &Vector3<f64>) -> Vector3<f64> {
+        self.offset_and_rim(centre, point).0
+    }
+
+    /// The offset, and where the rim is nearest `point` the in-plane direction u from the
+    /// centre and ρ = |in-plane offset| (m).
+    fn offset_and_rim(
+        &self,
+        centre: &Vector3<f64>,
+        point: &Vector3<f64>,
+    ) -> (Vector3<f64>, Option<(Vector3<f64>, f64)>) {
+        let d = point - centre;
+        let across = self.normal * self.normal.dot(&d);
+        let along = d - across;
+        let rho = along.norm();
+        if rho <= self.radius {
+            (across, None)
+        } else {
+            let u = along / rho;
+            (across + u * (rho - self.radius), Some((u, rho)))
+        }
+    }
+}
 
 /// One attachment: triangle vertices, barycentric weights, target (m) and stiffness (N/m).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -10,41 +46,87 @@ pub struct Attachment {
     pub vertices: [usize; 3],
     /// Barycentric weights of the material point (sum to 1).
     pub barycentric: [f64; 3],
-    /// Where the point is pulled (m).
+    /// Where the point is pulled (m): the target point, or the disc's centre.
     pub target: Vector3<f64>,
+    /// The disc the point is pulled onto; `None`: the target point itself.
+    pub disc: Option<Disc>,
     /// k (N/m).
     pub stiffness: f64,
 }
 
 impl Attachment {
-    /// s(x) − q (m).
+    /// s(x) − (the target's point nearest s(x)) (m).
     pub fn offset(&self, x: &[Vector3<f64>]) -> Vector3<f64> {
+        self.offset_and_rim(x).0
+    }
+
+    /// The offset, and the rim direction and distance where a disc's rim is nearest s(x).
+    fn offset_and_rim(&self, x: &[Vector3<f64>]) -> (Vector3<f64>, Option<(Vector3<f64>, f64)>) {
         let point: Vector3<f64> = self
             .vertices
             .iter()
             .zip(&self.barycentric)
             .map(|(&v, &b)| x[v] * b)
             .sum();
-        point - self.target
+        match &self.disc {
+            None => (point - self.target, None),
+            Some(disc) => disc.offset_and_rim(&self.target, &point),
+        }
     }
 
-    /// ½ k |s(x) − q|² (J).
+    /// ½ k dist(s(x), target)² (J).
     pub fn energy(&self, x: &[Vector3<f64>]) -> f64 {
         0.5 * self.stiffness * self.offset(x).norm_squared()
     }
 
-    /// ∂E/∂x_{v_i} = k b_i (s − q) for local vertex i (N).
+    /// ∂E/∂x_{v_i} = k b_i (s − nearest target point) for local vertex i (N).
     pub fn gradient(&self, x: &[Vector3<f64>], local: usize) -> Vector3<f64> {
         self.offset(x) * (self.stiffness * self.barycentric[local])
     }
+
+    /// ∂²E/∂s² (N/m), positive semi-definite: k I for a point; for a disc k n nᵀ where s lies
+    /// over it, and k (n nᵀ + u uᵀ + (1 − r/ρ)(I − n nᵀ − u uᵀ)) where its rim is nearest.
+    /// Block (i, j) of the Hessian in x is b_i b_j times it.
+    pub fn curvature(&self, x: &[Vector3<f64>]) -> Matrix3<f64> {
+        let Some(disc) = &self.disc else {
+            return Matrix3::identity() * self.stiffness;
+        };
+        let across = disc.normal * disc.normal.transpose();
+        let curvature = match self.offset_and_rim(x).1 {
+            None => across,
+            Some((u, rho)) => {
+                let radial = u * u.transpose();
+                let tangential = Matrix3::identity() - across - radial;
+                across + radial + tangential * (1.0 - disc.radius / rho)
+            }
+        };
+        curvature * self.stiffness
+    }
+
+    /// Calls `add(a, b, block)` with every block (N/m) of this term's Hessian at `x`:
+    /// b_i b_j × [`Attachment::curvature`] for each pair (a, b) of its vertices.
+    pub fn for_each_block(
+        &self,
+        x: &[Vector3<f64>],
+        mut add: impl FnMut(usize, usize, &Matrix3<f64>),
+    ) {
+        let curvature = self.curvature(x);
+        for (i, &a) in self.vertices.iter().enumerate() {
+            for (j, &b) in self.vertices.iter().enumerate() {
+                add(a, b, &(curvature * (self.barycentric[i] * self.barycentric[j])));
+            }
+        }
+    }
 }
 
-/// The attachment family: a list of terms, and their Hessian grouped by triangle (built once:
-/// every assembly of a solve adds it).
+/// The attachment family: a list of terms, the point terms' (constant) Hessian grouped by
+/// triangle (built once: every assembly of a solve adds it), and which terms are discs (their
+/// Hessian depends on the state).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Attachments {
     terms: Vec<Attachment>,
     hessian_weights: Vec<([usize; 3], [[f64; 3]; 3])>,
+    discs: Vec<usize>,
 }
 
 impl Attachments {
@@ -60,10 +142,7 @@ impl Attachments {
         let members: Vec<usize> = order.iter().map(|&(_, t)| t).collect();
         let groups = members.chunk_by(|&a, &b| terms[a].vertices == terms[b].vertices);
         let hessian_weights = groups.map(|group| grouped_weights(&terms, group)).collect();
-        Self {
-            terms,
-            hessian_weights,
-        }
+        Self::with_weights(terms, hessian_weights)
     }
 
     /// [`Attachments::new`] for terms on the faces of a list (`face_of[t]` < `n_faces` the
@@ -93,9 +172,15 @@ impl Attachments {
             .iter()
             .map(|&f| grouped_weights(&terms, &members[start[f]..start[f + 1]]))
             .collect();
+        Self::with_weights(terms, hessian_weights)
+    }
+
+    fn with_weights(terms: Vec<Attachment>, hessian_weights: Vec<([usize; 3], [[f64; 3]; 3])>) -> Self {
+        let discs = (0..terms.len()).filter(|&t| terms[t].disc.is_some()).collect();
         Self {
             terms,
             hessian_weights,
+            discs,
         }
     }
 
@@ -109,16 +194,29 @@ impl Attachments {
         self.terms.is_empty()
     }
 
-    /// Σ ½ k |s − q|² (J), summed in order.
+    /// Σ ½ k dist(s, target)² (J), summed in order.
     pub fn energy(&self, x: &[Vector3<f64>]) -> f64 {
         self.terms.iter().map(|a| a.energy(x)).sum()
     }
 
-    /// The Hessian grouped by triangle: for each distinct vertex triple, w_ij = Σ k b_i b_j
-    /// (N/m) over its terms, so block (i, j) of the (constant, positive semi-definite) Hessian
-    /// is w_ij I. Sorted by triple.
+    /// The point terms' Hessian grouped by triangle: for each distinct vertex triple, w_ij =
+    /// Σ k b_i b_j (N/m) over its point terms, so block (i, j) of their (constant, positive
+    /// semi-definite) Hessian is w_ij I. Sorted by triple.
     pub fn hessian_weights(&self) -> &[([usize; 3], [[f64; 3]; 3])] {
         &self.hessian_weights
+    }
+
+    /// Calls `add(a, b, block)` with every block (N/m) of the disc terms' Hessian at `x`:
+    /// b_i b_j × [`Attachment::curvature`] for each pair (a, b) of a term's vertices.
+    pub fn for_each_disc_block(
+        &self,
+        x: &[Vector3<f64>],
+        mut add: impl FnMut(usize, usize, &Matrix3<f64>),
+    ) {
+        for &t in &self.discs {
+            let term = &self.terms[t];
+            term.for_each_block(x, &mut add);
+        }
     }
 
     /// Adds ∂E/∂x to `gradient` (one row per vertex, N).
@@ -132,11 +230,14 @@ impl Attachments {
 }
 
 /// One group of [`Attachments::hessian_weights`]: the triple of `members` (terms of `terms`
-/// sharing it, in order) and its w_ij = Σ k b_i b_j.
+/// sharing it, in order) and its point terms' w_ij = Σ k b_i b_j.
 fn grouped_weights(terms: &[Attachment], members: &[usize]) -> ([usize; 3], [[f64; 3]; 3]) {
     let mut weights = [[0.0; 3]; 3];
     for &t in members {
         let term = &terms[t];
+        if term.disc.is_some() {
+            continue;
+        }
         for (i, row) in weights.iter_mut().enumerate() {
             for (j, w) in row.iter_mut().enumerate() {
                 *w += term.stiffness * term.barycentric[i] * term.barycentric[j];
@@ -156,6 +257,7 @@ mod tests {
             vertices,
             barycentric,
             target: Vector3::zeros(),
+            disc: None,
             stiffness,
         };
         let attachments = Attachments::new(vec![
@@ -201,6 +303,7 @@ mod tests {
                     vertices: faces[f],
                     barycentric: [a, b, 1.0 - a - b],
                     target: Vector3::new(t as f64, 0.0, 0.0),
+                    disc: None,
                     stiffness: 1.0 + t as f64,
                 }
             })
@@ -222,6 +325,7 @@ mod tests {
             vertices: [0, 1, 2],
             barycentric: [0.2, 0.5, 0.3],
             target: Vector3::new(0.004, 0.003, 0.002),
+            disc: None,
             stiffness: 40.0,
         };
         let weights = Attachments::new(vec![term]).hessian_weights()[0].1;
@@ -241,5 +345,65 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A triangle and a disc term of `radius` (m) on it, its normal tilted from z.
+    fn disc_term(radius: f64) -> (Vec<Vector3<f64>>, Attachment) {
+        let x = vec![
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(0.01, 0.001, 0.0),
+            Vector3::new(0.002, 0.012, 0.001),
+        ];
+        let term = Attachment {
+            vertices: [0, 1, 2],
+            barycentric: [0.2, 0.5, 0.3],
+            target: Vector3::new(0.001, 0.002, 0.004),
+            disc: Some(Disc {
+                normal: Vector3::new(0.2, -0.1, 1.0).normalize(),
+                radius,
+            }),
+            stiffness: 40.0,
+        };
+        (x, term)
+    }
+
+    #[test]
+    fn disc_terms_gradient_and_hessian_match_central_differences() {
+        // The material point is 5.5 mm in-plane from the centre: over a 1 cm disc, beside a
+        // 2 mm one (its rim nearest).
+        for radius in [0.01, 0.002] {
+            let (x, term) = disc_term(radius);
+            let mut hessian = [[Matrix3::zeros(); 3]; 3];
+            term.for_each_block(&x, |a, b, block| hessian[a][b] += block);
+            let h = 1e-8;
+            for v in 0..3 {
+                for k in 0..3 {
+                    let (mut plus, mut minus) = (x.clone(), x.clone());
+                    plus[v][k] += h;
+                    minus[v][k] -= h;
+                    let numeric = (term.energy(&plus) - term.energy(&minus)) / (2.0 * h);
+                    let analytic = term.gradient(&x, v)[k];
+                    assert!((numeric - analytic).abs() <= 1e-7 * analytic.abs().max(1e-3));
+                    for (u, row) in hessian.iter().enumerate() {
+                        let dg = (term.gradient(&plus, u) - term.gradient(&minus, u)) / (2.0 * h);
+                        let column = row[v].column(k);
+                        assert!((dg - column).norm() <= 1e-6 * 40.0, "radius {radius}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_disc_pulls_only_across_itself_where_the_point_lies_over_it_and_is_a_point_at_radius_0() {
+        let (x, over) = disc_term(0.01);
+        let normal = over.disc.unwrap().normal;
+        let offset = over.offset(&x);
+        assert!(offset.cross(&normal).norm() <= 1e-15);
+        assert!((over.curvature(&x) - normal * normal.transpose() * 40.0).norm() <= 1e-12);
+        let (x, point) = disc_term(0.0);
+        let plain = Attachment { disc: None, ..point };
+        assert!((point.offset(&x) - plain.offset(&x)).norm() <= 1e-15);
+        assert!((point.curvature(&x) - plain.curvature(&x)).norm() <= 1e-12);
     }
 }

@@ -5,6 +5,6 @@ mod attachment;
 mod distance;
 mod shape_matching;
 
-pub use attachment::{Attachment, Attachments};
+pub use attachment::{Attachment, Attachments, Disc};
 pub use distance::DistanceConstraints;
 pub use shape_matching::ShapeMatchingConstraints;
