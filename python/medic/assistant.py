@@ -114,9 +114,12 @@ class AssistantParams:
     last, so one suffices while the tissue moves little between frames."""
     registration_voxel: float = 0.001
     """The cloud is thinned to one point per voxel of this edge (m) before registration."""
-    registration_surfels: bool = True
+    registration_surfels: bool = False
     """Fit the model to the cloud's surfels (discs on each point's neighbours) rather than to its
-    points (``PointCloudObservation(surfels=...)``)."""
+    points (``PointCloudObservation(surfels=...)``). Off: over the 40-step pushes of
+    ``benchmarks/control_iteration.py`` surfels took the registered solve from 16.4 to 38.6 ms
+    (default model phantom) and from 17.3 to 53.9 ms (reconstructed model), four-world means,
+    against its 15 ms budget."""
     press_depth: float = 0.001
     approach_standoff: float = 0.01
     """Stand-off (m) before the approach along the normal; also the clearance APS requires
