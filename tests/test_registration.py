@@ -37,13 +37,27 @@ def surface_distance(mesh: medic.TetMesh, x: np.ndarray, cloud: np.ndarray) -> n
     return trimesh.proximity.closest_point(surface, cloud)[1]
 
 
-def test_registration_recovers_an_unmodelled_push(pushed_truth):
-    phantom, x_truth, cloud, camera = pushed_truth
+def rms(a: np.ndarray) -> float:
+    """Root mean square of the rows' norms."""
+    return float(np.sqrt(np.mean(np.sum(a**2, axis=1))))
+
+
+def registered(pushed_truth, *, surfels: bool):
+    """The model registered to the pushed truth's cloud (10 outer iterations at most)."""
+    phantom, _, cloud, camera = pushed_truth
     mesh = phantom.mesh
     model = medic.Simulator(mesh, phantom.fixed)
     visible = medic.visible_faces(mesh, mesh.vertices, camera)
-    observation = medic.PointCloudObservation(cloud, visible, weight=1.0)
+    observation = medic.PointCloudObservation(cloud, visible, weight=1.0, surfels=surfels)
     x = model.solve(mesh.vertices, np.zeros(3), observation=observation)
+    return model, observation, x
+
+
+@pytest.mark.parametrize("surfels", [True, False])
+def test_registration_recovers_an_unmodelled_push(pushed_truth, surfels):
+    phantom, x_truth, cloud, _ = pushed_truth
+    mesh = phantom.mesh
+    model, observation, x = registered(pushed_truth, surfels=surfels)
     report = model.last_registration_report
     assert not report.fell_back and report.outer_iterations >= 2
     assert report.model_to_cloud > 0 and report.cloud_to_model == observation.points.shape[0]
@@ -52,18 +66,37 @@ def test_registration_recovers_an_unmodelled_push(pushed_truth):
     fit_after = surface_distance(mesh, x, cloud).mean()
     print(f"cloud to surface: {fit_before * 1e3:.3f} mm -> {fit_after * 1e3:.3f} mm")
     assert fit_after <= 0.1e-3 and fit_before / fit_after >= 3.0
-    # Vertex error: only the surface's normal motion is observable from geometry, so the
-    # interior and tangential error remain (measured 1.84×, the visible vertices' error 0.455 mm
-    # RMS along the surface against 0.175 across it; issue 7 asks for 3×, not met).
-    before = np.sqrt(np.mean(np.sum((mesh.vertices - x_truth) ** 2, axis=1)))
-    after = np.sqrt(np.mean(np.sum((x - x_truth) ** 2, axis=1)))
+    # Vertex error. Surfels let the fit slide along the observed surface, so the elastic
+    # energy places it (measured 6.2×: 0.426 -> 0.069 mm). Pairs with the cloud's discrete
+    # points pin it along the surface instead (measured 1.84×; the loop's setting, for speed).
+    before, after = rms(mesh.vertices - x_truth), rms(x - x_truth)
     print(f"RMS vertex error: undeformed {before * 1e3:.3f} mm, registered {after * 1e3:.3f} mm")
-    assert before / after >= 1.5
+    assert before / after >= (3.0 if surfels else 1.5)
     # Every outer iteration lowers the total energy: Newton lowers it for fixed pairs, and
-    # re-pairing with nearest points lowers it again.
+    # re-pairing lowers it again (nearest points and surfels; held pairs, DESIGN.md §4).
     energy = report.total_energy
     assert np.all(np.diff(energy) <= 1e-12 * energy[0])
     assert model.last_report.converged
+
+
+def test_surfels_recover_the_tangential_motion(pushed_truth):
+    """On the visible vertices, the error along the surface (which the cloud's geometry
+    observes only through the elastic energy) falls with surfels far below the points'."""
+    phantom, x_truth, _, camera = pushed_truth
+    mesh = phantom.mesh
+    import trimesh
+
+    normals = trimesh.Trimesh(x_truth, mesh.surface_faces, process=False).vertex_normals
+    seen = np.unique(mesh.surface_faces[medic.visible_faces(mesh, mesh.vertices, camera)])
+    along = {}
+    for surfels in (False, True):
+        _, _, x = registered(pushed_truth, surfels=surfels)
+        error = (x - x_truth)[seen]
+        across = np.sum(error * normals[seen], axis=1)
+        along[surfels] = rms(error - across[:, None] * normals[seen])
+        print(f"surfels={surfels}: along {along[surfels] * 1e3:.3f} mm, across "
+              f"{np.sqrt(np.mean(across**2)) * 1e3:.3f} mm")
+    assert along[True] <= 0.5 * along[False]
 
 
 def test_no_points_fall_back_to_the_prediction(pushed_truth):
