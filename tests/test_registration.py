@@ -94,8 +94,10 @@ def test_surfels_recover_the_tangential_motion(pushed_truth):
         error = (x - x_truth)[seen]
         across = np.sum(error * normals[seen], axis=1)
         along[surfels] = rms(error - across[:, None] * normals[seen])
-        print(f"surfels={surfels}: along {along[surfels] * 1e3:.3f} mm, across "
-              f"{np.sqrt(np.mean(across**2)) * 1e3:.3f} mm")
+        print(
+            f"surfels={surfels}: along {along[surfels] * 1e3:.3f} mm, across "
+            f"{np.sqrt(np.mean(across**2)) * 1e3:.3f} mm"
+        )
     assert along[True] <= 0.5 * along[False]
 
 

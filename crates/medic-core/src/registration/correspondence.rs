@@ -124,19 +124,20 @@ pub fn chamfer_attachments(
         return Ok((Attachments::default(), ChamferCounts::default()));
     }
     let close = |gap: f64| observation.max_distance.is_none_or(|d| gap <= d);
+    let material_point = |(f, barycentric): SurfacePoint| -> Vector3<f64> {
+        (0..3).map(|i| x[visible[f][i]] * barycentric[i]).sum()
+    };
     // Queries in parallel, collected in input order (the same terms for any thread count);
     // the visible surface's BVH (one thread) is built meanwhile.
     // Each pair: (index into `visible`, barycentric coordinates, target, its disc if any).
     let (model_to_cloud, surface) = rayon::join(
         || -> Vec<Pair> {
-            visible
-                .par_iter()
-                .enumerate()
+            (0..visible.len())
+                .into_par_iter()
                 .with_min_len(QUERIES_PER_TASK / FACE_SAMPLES.len())
-                .flat_map_iter(|(f, face)| {
+                .flat_map_iter(|f| {
                     FACE_SAMPLES.into_iter().filter_map(move |barycentric| {
-                        let sample: Vector3<f64> =
-                            (0..3).map(|i| x[face[i]] * barycentric[i]).sum();
+                        let sample = material_point((f, barycentric));
                         let (target, disc) = index.nearest(&sample);
                         let gap = disc.map_or(sample - target, |d| d.offset(&target, &sample));
                         close(gap.norm()).then_some((f, barycentric, target, disc))
@@ -146,9 +147,6 @@ pub fn chamfer_attachments(
         },
         || visible_surface(x, &visible),
     );
-    let material_point = |(f, barycentric): SurfacePoint| -> Vector3<f64> {
-        (0..3).map(|i| x[visible[f][i]] * barycentric[i]).sum()
-    };
     let cloud_to_model: Vec<Pair> = index
         .points
         .par_iter()

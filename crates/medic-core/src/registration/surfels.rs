@@ -46,9 +46,8 @@ impl Surfels {
                 let radius = near.get(RADIUS_NEIGHBOUR)?.distance.sqrt();
                 let members = || near.iter().map(|n| points[n.item as usize]);
                 let mean = members().sum::<Vector3<f64>>() / near.len() as f64;
-                let covariance: Matrix3<f64> = members()
-                    .map(|q| (q - mean) * (q - mean).transpose())
-                    .sum();
+                let covariance: Matrix3<f64> =
+                    members().map(|q| (q - mean) * (q - mean).transpose()).sum();
                 let (values, vectors) = symmetric_eigen(&covariance);
                 let mut order = [0, 1, 2];
                 order.sort_unstable_by(|&a, &b| values[a].total_cmp(&values[b]));
@@ -173,15 +172,18 @@ mod tests {
                     d.offset(&points[i], &query).norm()
                 })
             };
-            let best = (0..points.len()).map(distance).fold(f64::INFINITY, f64::min);
+            let best = (0..points.len())
+                .map(distance)
+                .fold(f64::INFINITY, f64::min);
             assert!(distance(j) <= best + 1e-15 && distance(j) < hit.distance.sqrt());
         }
     }
 
     #[test]
     fn points_on_a_line_get_no_disc() {
-        let points: Vec<Vector3<f64>> =
-            (0..20).map(|k| Vector3::new(1e-3 * k as f64, 2e-3 * k as f64, 0.0)).collect();
+        let points: Vec<Vector3<f64>> = (0..20)
+            .map(|k| Vector3::new(1e-3 * k as f64, 2e-3 * k as f64, 0.0))
+            .collect();
         let (_, surfels) = fitted(&points);
         assert!(surfels.discs.iter().all(Option::is_none));
     }

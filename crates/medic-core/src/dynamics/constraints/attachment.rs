@@ -113,7 +113,11 @@ impl Attachment {
         let curvature = self.curvature(x);
         for (i, &a) in self.vertices.iter().enumerate() {
             for (j, &b) in self.vertices.iter().enumerate() {
-                add(a, b, &(curvature * (self.barycentric[i] * self.barycentric[j])));
+                add(
+                    a,
+                    b,
+                    &(curvature * (self.barycentric[i] * self.barycentric[j])),
+                );
             }
         }
     }
@@ -175,8 +179,13 @@ impl Attachments {
         Self::with_weights(terms, hessian_weights)
     }
 
-    fn with_weights(terms: Vec<Attachment>, hessian_weights: Vec<([usize; 3], [[f64; 3]; 3])>) -> Self {
-        let discs = (0..terms.len()).filter(|&t| terms[t].disc.is_some()).collect();
+    fn with_weights(
+        terms: Vec<Attachment>,
+        hessian_weights: Vec<([usize; 3], [[f64; 3]; 3])>,
+    ) -> Self {
+        let discs = (0..terms.len())
+            .filter(|&t| terms[t].disc.is_some())
+            .collect();
         Self {
             terms,
             hessian_weights,
@@ -402,7 +411,10 @@ mod tests {
         assert!(offset.cross(&normal).norm() <= 1e-15);
         assert!((over.curvature(&x) - normal * normal.transpose() * 40.0).norm() <= 1e-12);
         let (x, point) = disc_term(0.0);
-        let plain = Attachment { disc: None, ..point };
+        let plain = Attachment {
+            disc: None,
+            ..point
+        };
         assert!((point.offset(&x) - plain.offset(&x)).norm() <= 1e-15);
         assert!((point.curvature(&x) - plain.curvature(&x)).norm() <= 1e-12);
     }
