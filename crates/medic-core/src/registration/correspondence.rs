@@ -216,3 +216,69 @@ fn visible_surface(x: &[Vector3<f64>], visible: &[[usize; 3]]) -> TriMesh {
         .collect();
     TriMesh::new(vertices, indices).expect("a non-empty triangle list")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Barycentric coordinates of `p` on `face` at `x` (from the x, y coordinates).
+    fn barycentric_of(x: &[Vector3<f64>], face: [usize; 3], p: Vector3<f64>) -> [f64; 3] {
+        let [a, b, c] = face.map(|v| x[v]);
+        let m = nalgebra::Matrix2::new(a.x - c.x, b.x - c.x, a.y - c.y, b.y - c.y);
+        let l = m.try_inverse().unwrap() * nalgebra::Vector2::new(p.x - c.x, p.y - c.y);
+        [l.x, l.y, 1.0 - l.x - l.y]
+    }
+
+    #[test]
+    fn a_cloud_point_keeps_its_material_point_where_that_lies_closer_to_its_surfel() {
+        // One tet whose top face (z = 0) is visible; a 5 × 5 cloud of spacing 1.5 mm on the
+        // plane through q = (0, 0, 1 mm) with normal (1, 0, 1)/√2. q projects on the face at
+        // the origin, 0.71 mm from q's disc; (1 mm, 0, 0) lies on the disc, (−3 mm, 0, 0)
+        // 2.8 mm from it.
+        let x = vec![
+            Vector3::new(-5e-3, -5e-3, 0.0),
+            Vector3::new(5e-3, -5e-3, 0.0),
+            Vector3::new(0.0, 5e-3, 0.0),
+            Vector3::new(0.0, 0.0, -5e-3),
+        ];
+        let mesh = TetMesh::new(x.clone(), &[[0, 1, 2, 3]]).unwrap();
+        let top = mesh
+            .surface_faces()
+            .iter()
+            .position(|f| f.iter().all(|&v| x[v].z == 0.0))
+            .unwrap();
+        let visible: Vec<bool> = (0..mesh.surface_faces().len()).map(|f| f == top).collect();
+        let face = mesh.surface_faces()[top];
+        let (along, across) = (Vector3::new(1.0, 0.0, -1.0).normalize(), Vector3::y());
+        let q = Vector3::new(0.0, 0.0, 1e-3);
+        let cloud: Vec<Vector3<f64>> = (0..25)
+            .map(|k| {
+                q + (along * (k % 5) as f64 + across * (k / 5) as f64 - (along + across) * 2.0)
+                    * 1.5e-3
+            })
+            .collect();
+        let centre = 12;
+        assert_eq!(cloud[centre], q);
+        let observation =
+            PointCloudObservation::new(cloud.clone(), visible, 1.0, None, 10, true).unwrap();
+        let index = CloudIndex::new(&cloud, true).unwrap();
+        let disc = index.surfel(centre).unwrap();
+        let gap = |p: Vector3<f64>| disc.offset(&q, &p).norm();
+        let paired = |held: &mut Vec<Option<SurfacePoint>>| {
+            let (terms, counts) =
+                chamfer_attachments(&mesh, &x, &observation, &index, 1.0, held).unwrap();
+            terms.terms()[counts.model_to_cloud + centre].barycentric
+        };
+        let projection = barycentric_of(&x, face, Vector3::zeros());
+        let on_disc = barycentric_of(&x, face, Vector3::new(1e-3, 0.0, 0.0));
+        let far = barycentric_of(&x, face, Vector3::new(-3e-3, 0.0, 0.0));
+        assert!(gap(Vector3::new(1e-3, 0.0, 0.0)) <= 1e-15 && gap(Vector3::zeros()) > 0.7e-3);
+        let close = |a: [f64; 3], b: [f64; 3]| (0..3).all(|i| (a[i] - b[i]).abs() <= 1e-12);
+        let mut held = vec![None; cloud.len()];
+        assert!(close(paired(&mut held), projection));
+        held[centre] = Some((0, on_disc));
+        assert!(close(paired(&mut held), on_disc) && held[centre] == Some((0, on_disc)));
+        held[centre] = Some((0, far));
+        assert!(close(paired(&mut held), projection));
+    }
+}

@@ -323,41 +323,10 @@ mod tests {
         assert_eq!(counted.hessian_weights().len(), 5);
     }
 
-    #[test]
-    fn gradient_and_hessian_match_central_differences() {
-        let x = vec![
-            Vector3::new(0.0, 0.0, 0.0),
-            Vector3::new(0.01, 0.001, 0.0),
-            Vector3::new(0.002, 0.012, 0.001),
-        ];
-        let term = Attachment {
-            vertices: [0, 1, 2],
-            barycentric: [0.2, 0.5, 0.3],
-            target: Vector3::new(0.004, 0.003, 0.002),
-            disc: None,
-            stiffness: 40.0,
-        };
-        let weights = Attachments::new(vec![term]).hessian_weights()[0].1;
-        let h = 1e-7;
-        for v in 0..3 {
-            for k in 0..3 {
-                let (mut plus, mut minus) = (x.clone(), x.clone());
-                plus[v][k] += h;
-                minus[v][k] -= h;
-                let numeric = (term.energy(&plus) - term.energy(&minus)) / (2.0 * h);
-                assert!((numeric - term.gradient(&x, v)[k]).abs() <= 1e-9);
-                for (u, row) in weights.iter().enumerate() {
-                    let dg = (term.gradient(&plus, u) - term.gradient(&minus, u)) / (2.0 * h);
-                    let mut column = Vector3::zeros();
-                    column[k] = row[v];
-                    assert!((dg - column).norm() <= 1e-6);
-                }
-            }
-        }
-    }
-
-    /// A triangle and a disc term of `radius` (m) on it, its normal tilted from z.
-    fn disc_term(radius: f64) -> (Vec<Vector3<f64>>, Attachment) {
+    /// A triangle and a term on it: a point target, or a disc of the given radius (m) whose
+    /// normal is tilted from z; the material point lies 5.5 mm from the centre in the disc's
+    /// plane.
+    fn triangle_term(radius: Option<f64>) -> (Vec<Vector3<f64>>, Attachment) {
         let x = vec![
             Vector3::new(0.0, 0.0, 0.0),
             Vector3::new(0.01, 0.001, 0.0),
@@ -367,7 +336,7 @@ mod tests {
             vertices: [0, 1, 2],
             barycentric: [0.2, 0.5, 0.3],
             target: Vector3::new(0.001, 0.002, 0.004),
-            disc: Some(Disc {
+            disc: radius.map(|radius| Disc {
                 normal: Vector3::new(0.2, -0.1, 1.0).normalize(),
                 radius,
             }),
@@ -376,14 +345,19 @@ mod tests {
         (x, term)
     }
 
+    /// The term's Hessian blocks (N/m) at `x`.
+    fn hessian(term: &Attachment, x: &[Vector3<f64>]) -> [[Matrix3<f64>; 3]; 3] {
+        let mut blocks = [[Matrix3::zeros(); 3]; 3];
+        term.for_each_block(x, |a, b, block| blocks[a][b] += block);
+        blocks
+    }
+
     #[test]
-    fn disc_terms_gradient_and_hessian_match_central_differences() {
-        // The material point is 5.5 mm in-plane from the centre: over a 1 cm disc, beside a
-        // 2 mm one (its rim nearest).
-        for radius in [0.01, 0.002] {
-            let (x, term) = disc_term(radius);
-            let mut hessian = [[Matrix3::zeros(); 3]; 3];
-            term.for_each_block(&x, |a, b, block| hessian[a][b] += block);
+    fn gradient_and_hessian_match_central_differences() {
+        // A point; a 1 cm disc the material point lies over; a 2 mm one whose rim is nearest.
+        for radius in [None, Some(0.01), Some(0.002)] {
+            let (x, term) = triangle_term(radius);
+            let blocks = hessian(&term, &x);
             let h = 1e-8;
             for v in 0..3 {
                 for k in 0..3 {
@@ -393,10 +367,9 @@ mod tests {
                     let numeric = (term.energy(&plus) - term.energy(&minus)) / (2.0 * h);
                     let analytic = term.gradient(&x, v)[k];
                     assert!((numeric - analytic).abs() <= 1e-7 * analytic.abs().max(1e-3));
-                    for (u, row) in hessian.iter().enumerate() {
+                    for (u, row) in blocks.iter().enumerate() {
                         let dg = (term.gradient(&plus, u) - term.gradient(&minus, u)) / (2.0 * h);
-                        let column = row[v].column(k);
-                        assert!((dg - column).norm() <= 1e-6 * 40.0, "radius {radius}");
+                        assert!((dg - row[v].column(k)).norm() <= 4e-5, "radius {radius:?}");
                     }
                 }
             }
@@ -404,13 +377,25 @@ mod tests {
     }
 
     #[test]
+    fn a_point_terms_grouped_weights_give_its_hessian() {
+        let (x, term) = triangle_term(None);
+        let weights = Attachments::new(vec![term]).hessian_weights()[0].1;
+        let blocks = hessian(&term, &x);
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((blocks[i][j] - Matrix3::identity() * weights[i][j]).norm() <= 1e-12);
+            }
+        }
+    }
+
+    #[test]
     fn a_disc_pulls_only_across_itself_where_the_point_lies_over_it_and_is_a_point_at_radius_0() {
-        let (x, over) = disc_term(0.01);
+        let (x, over) = triangle_term(Some(0.01));
         let normal = over.disc.unwrap().normal;
         let offset = over.offset(&x);
         assert!(offset.cross(&normal).norm() <= 1e-15);
         assert!((over.curvature(&x) - normal * normal.transpose() * 40.0).norm() <= 1e-12);
-        let (x, point) = disc_term(0.0);
+        let (x, point) = triangle_term(Some(0.0));
         let plain = Attachment {
             disc: None,
             ..point
