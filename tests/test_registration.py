@@ -73,7 +73,7 @@ def test_registration_recovers_an_unmodelled_push(pushed_truth, surfels):
     print(f"RMS vertex error: undeformed {before * 1e3:.3f} mm, registered {after * 1e3:.3f} mm")
     assert before / after >= (3.0 if surfels else 1.5)
     # Every outer iteration lowers the total energy: Newton lowers it for fixed pairs, and
-    # re-pairing lowers it again (nearest points and surfels; held pairs, DESIGN.md §4).
+    # re-pairing lowers it again (nearest points or surfels; held pairs: docs/decisions.md).
     energy = report.total_energy
     assert np.all(np.diff(energy) <= 1e-12 * energy[0])
     assert model.last_report.converged
