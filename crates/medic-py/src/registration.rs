@@ -9,8 +9,10 @@ use crate::error::to_py;
 
 /// A point cloud (world frame, m) and the surface faces the camera sees, for
 /// `Simulator.solve(x_prev, p, observation=...)`. Non-finite points are dropped (counted in
-/// `dropped`). With `surfels` (the default) the model samples are pulled onto a disc fitted to
-/// each point's 10 nearest neighbours instead of onto the nearest point.
+/// `dropped`). With `surfels` (the default) both directions' terms pull onto discs fitted to
+/// each cloud point's 10 nearest neighbours instead of onto points, so the fit can slide along
+/// the observed surface; fitting them takes about 1 ms per 1000 points on two cores, and the
+/// solve more Newton steps (the loop turns them off for speed: `AssistantParams`).
 #[pyclass(name = "PointCloudObservation", module = "medic", frozen)]
 pub struct PyPointCloudObservation {
     pub(crate) inner: PointCloudObservation,
