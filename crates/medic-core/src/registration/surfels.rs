@@ -1,7 +1,8 @@
 //! The cloud's surface as surfels: a flat disc per cloud point, fitted to its nearest
-//! neighbours, so the model samples are pulled onto the observed surface rather than onto the
-//! nearest of its discrete points (which pins them along the surface: with a cloud from every
-//! 4th pixel, point pairs left 1.84× less vertex error than the undeformed model, discs 3.6×).
+//! neighbours, so the registration pulls onto the observed surface rather than onto its
+//! discrete points, which pin the fit along the surface (on a 5 mm push seen through every 4th
+//! pixel, point pairs left the vertex error 1.84× below the undeformed model's, surfels 6.2×).
+//! Fitting takes about 1 ms per 1000 points on two cores.
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
@@ -18,6 +19,8 @@ const RADIUS_NEIGHBOUR: usize = 4;
 /// Radii are capped at this multiple of the median, so sparse outliers do not widen every
 /// query's candidate ball.
 const RADIUS_CAP: f64 = 3.0;
+/// The fewest fits per rayon task.
+const FITS_PER_TASK: usize = 256;
 /// Neighbourhoods thinner than this across their second direction (ratio of the middle to the
 /// largest covariance eigenvalue: the neighbours lie on a line) have no normal: the point
 /// stays a point.
@@ -40,7 +43,7 @@ impl Surfels {
         };
         let fitted: Vec<Option<Disc>> = points
             .par_iter()
-            .with_min_len(256)
+            .with_min_len(FITS_PER_TASK)
             .map(|p| {
                 let near = tree.nearest_n::<SquaredEuclidean>(&[p.x, p.y, p.z], count);
                 let radius = near.get(RADIUS_NEIGHBOUR)?.distance.sqrt();
@@ -78,10 +81,10 @@ impl Surfels {
         Self { discs, max_radius }
     }
 
-    /// The point of the union of the discs (points where there is no disc) nearest `query`:
-    /// which cloud point's disc it lies on, and its distance (m). `nearest` is the cloud point
-    /// nearest `query` and `distance` its distance; every disc point closer than that belongs
-    /// to a disc centred within `distance` + the largest radius.
+    /// The cloud point whose disc (the point itself where it has none) comes nearest `query`,
+    /// the lowest index among equals. `nearest` is the cloud point nearest `query` and
+    /// `distance` (m) its distance: every disc point closer than that lies on a disc centred
+    /// within `distance` + the largest radius, so only those are searched.
     pub fn nearest(
         &self,
         tree: &ImmutableKdTree<f64, 3>,

@@ -179,6 +179,7 @@ impl Attachments {
         Self::with_weights(terms, hessian_weights)
     }
 
+    /// The family of `terms`, their point terms' grouped weights given.
     fn with_weights(
         terms: Vec<Attachment>,
         hessian_weights: Vec<([usize; 3], [[f64; 3]; 3])>,
