@@ -119,7 +119,9 @@ class AssistantParams:
     points (``PointCloudObservation(surfels=...)``). Off: over the 40-step pushes of
     ``benchmarks/control_iteration.py`` surfels took the registered solve from 16.4 to 38.6 ms
     (default model phantom) and from 17.3 to 53.9 ms (reconstructed model), four-world means,
-    against its 15 ms budget."""
+    against its 15 ms budget; and in ``medic experiment --table servo`` they lowered P1's ρ to
+    1.61 ± 0.40 (60 % success, three seeds stalled after 7 steps) from 1.84 ± 0.20 (100 %),
+    P2's and P3's staying at 1.51 and 1.34."""
     press_depth: float = 0.001
     approach_standoff: float = 0.01
     """Stand-off (m) before the approach along the normal; also the clearance APS requires
