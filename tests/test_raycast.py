@@ -344,6 +344,8 @@ def test_bad_input_raises_geometry_errors(phantom, camera):
         medic.Camera(K[:2], W, H, pose)
     with pytest.raises(medic.GeometryError, match="size"):
         medic.Camera(K, 0, H, pose)
+    with pytest.raises(medic.GeometryError, match="point 1 projects outside the float range"):
+        medic.Camera(K, W, H, np.eye(4)).project([[0.0, 0.0, 1.0], [1e308, 0.0, 1.0]])
     with pytest.raises(medic.GeometryError, match="up"):
         medic.Camera.look_at([0, 0, 1], [0, 0, 0], [0, 0, 1], K, W, H)
     with pytest.raises(medic.GeometryError, match="x has"):

@@ -13,6 +13,7 @@ pub mod diff;
 pub mod dynamics;
 mod error;
 pub mod exposure;
+mod float;
 pub mod mesh;
 mod parallel;
 pub mod raycast;

@@ -196,7 +196,8 @@ impl PyCamera {
     }
 
     /// Image points (P, 2) (u, v) in pixels of world points (P, 3) (m); NaN for points not in
-    /// front of the camera. A single point (3,) gives (2,).
+    /// front of the camera. A single point (3,) gives (2,). A point in front whose image point
+    /// overflows (coordinates near the float range) raises `GeometryError`.
     fn project<'py>(
         &self,
         py: Python<'py>,
@@ -209,14 +210,26 @@ impl PyCamera {
         }
         finite(&v, "points")?;
         let cam = &self.inner;
-        let uv: Vec<f64> = py.detach(|| {
+        let projected: Vec<Option<[f64; 2]>> = py.detach(|| {
             v.chunks_exact(3)
-                .flat_map(|p| {
+                .map(|p| {
                     cam.project(&Vector3::new(p[0], p[1], p[2]))
-                        .map_or([f64::NAN; 2], |q| [q.x, q.y])
+                        .map(|q| [q.x, q.y])
                 })
                 .collect()
         });
+        let overflow = projected
+            .iter()
+            .position(|q| q.is_some_and(|q| !q.iter().all(|c| c.is_finite())));
+        if let Some(i) = overflow {
+            return Err(GEOMETRY_ERROR.err(format!(
+                "point {i} projects outside the float range (its image point overflows)"
+            )));
+        }
+        let uv: Vec<f64> = projected
+            .into_iter()
+            .flat_map(|q| q.unwrap_or([f64::NAN; 2]))
+            .collect();
         let n = uv.len() / 2;
         let array = PyArray1::from_vec(py, uv);
         Ok(if single {

@@ -2,6 +2,8 @@
 //! how the loop reuses one factorization across control steps (DESIGN.md §3 "Cost"). Several
 //! right-hand sides run in lockstep so that each iteration makes one multi-column product and
 //! one multi-column triangular solve.
+use crate::float::max_keeping_nan;
+
 use super::{Factorization, HessianMatrix, HessianPattern};
 
 /// How a CG solve ended (over all right-hand sides).
@@ -102,7 +104,7 @@ pub fn pcg(
         p = p_next;
         rz = rz_next;
     }
-    outcome.relative_residual = (0..k).map(|c| relative(&r, c)).fold(0.0, f64::max);
+    outcome.relative_residual = (0..k).map(|c| relative(&r, c)).fold(0.0, max_keeping_nan);
     outcome.converged = active.is_empty();
     outcome
 }

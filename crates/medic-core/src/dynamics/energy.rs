@@ -6,6 +6,7 @@ use rayon::prelude::*;
 use super::adjacency::Adjacency;
 use super::constraints::{DistanceConstraints, ShapeMatchingConstraints};
 use super::Material;
+use crate::float::max_keeping_nan;
 use crate::mesh::TetMesh;
 
 /// E(x) = ½ Σ_e k_e C_e² + ½ Σ_t k_t Σ_i |C_{t,i}|² over a mesh.
@@ -203,7 +204,7 @@ impl ElasticEnergy {
         free.par_iter()
             .with_min_len(128)
             .map(|&v| self.vertex_gradient(x, &rest_forces, v).norm())
-            .reduce(|| 0.0, f64::max)
+            .reduce(|| 0.0, max_keeping_nan)
             / self.characteristic_force
     }
 }

@@ -18,6 +18,7 @@ use super::constraints::Attachments;
 use super::local_step::local_step;
 use super::{ElasticEnergy, Method, SolveReport, SolverError, SolverParams};
 use crate::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
+use crate::float::max_keeping_nan;
 
 /// Relative accuracy of each Newton system (inexact Newton forcing term) far from the
 /// tolerance; see [`forcing`].
@@ -75,7 +76,7 @@ impl NewtonProblem<'_> {
         self.free
             .iter()
             .map(|&v| gradient[v].norm())
-            .fold(0.0, f64::max)
+            .fold(0.0, max_keeping_nan)
             / self.energy.characteristic_force()
     }
 }

@@ -586,18 +586,21 @@ impl Simulator {
     /// E (J) of `x` with the boundary conditions for `p` imposed.
     ///
     /// # Errors
-    /// [`SolverError::InvalidInput`] for a malformed state or position.
+    /// [`SolverError::InvalidInput`] for a malformed state or position, or one so far out that
+    /// the energy overflows.
     pub fn energy(&self, x: &[Vector3<f64>], p: &Vector3<f64>) -> Result<f64, SolverError> {
         let x = self.constrained(x, p)?;
         let rotations = self.rotations_at(&x);
-        Ok(self.energy.value(&x, &rotations))
+        let energy = self.energy.value(&x, &rotations);
+        finite_at_state(energy, energy.is_finite(), "energy")
     }
 
     /// ∂E/∂x (N) of `x` with the boundary conditions for `p` imposed, every vertex (rows of
     /// fixed and coupled vertices are the reactions on them).
     ///
     /// # Errors
-    /// [`SolverError::InvalidInput`] for a malformed state or position.
+    /// [`SolverError::InvalidInput`] for a malformed state or position, or one so far out that
+    /// the gradient overflows.
     pub fn gradient(
         &self,
         x: &[Vector3<f64>],
@@ -605,17 +608,21 @@ impl Simulator {
     ) -> Result<Vec<Vector3<f64>>, SolverError> {
         let x = self.constrained(x, p)?;
         let rotations = self.rotations_at(&x);
-        Ok(self.energy.gradient(&x, &rotations))
+        let gradient = self.energy.gradient(&x, &rotations);
+        let finite = gradient.iter().all(|g| g.iter().all(|c| c.is_finite()));
+        finite_at_state(gradient, finite, "gradient")
     }
 
     /// The dimensionless residual max_free |∂E/∂x_v| / F of `x` with the conditions imposed.
     ///
     /// # Errors
-    /// [`SolverError::InvalidInput`] for a malformed state or position.
+    /// [`SolverError::InvalidInput`] for a malformed state or position, or one so far out that
+    /// the gradient overflows.
     pub fn residual(&self, x: &[Vector3<f64>], p: &Vector3<f64>) -> Result<f64, SolverError> {
         let x = self.constrained(x, p)?;
         let rotations = self.rotations_at(&x);
-        Ok(self.energy.residual(&x, &rotations, self.boundary.free()))
+        let residual = self.energy.residual(&x, &rotations, self.boundary.free());
+        finite_at_state(residual, residual.is_finite(), "residual")
     }
 
     fn rotations_at(&self, x: &[Vector3<f64>]) -> Vec<Matrix3<f64>> {
@@ -682,5 +689,17 @@ impl Simulator {
             .collect();
         self.boundary.apply(&mut x, self.mesh.vertices(), p);
         Some(x)
+    }
+}
+
+/// `value` if `finite`, else the error that the `what` overflowed at a state whose finite
+/// coordinates are too large (about 1e150 m and beyond: the energy squares lengths).
+fn finite_at_state<T>(value: T, finite: bool, what: &str) -> Result<T, SolverError> {
+    if finite {
+        Ok(value)
+    } else {
+        Err(SolverError::InvalidInput(format!(
+            "the {what} is not finite at this state: its coordinates are too large"
+        )))
     }
 }
