@@ -1,39 +1,72 @@
-# The two set-up commands (README): `make demo` and `make test`. One shared cargo target
-# directory serves `cargo test` and the maturin build, both in release.
+# The two set-up commands (README): `make demo` and `make test`. Python packages come from the
+# hash-checked lock in requirements/ (installed by a pinned uv); every Rust build shares one
+# target directory, runs in release and is --locked to Cargo.lock.
 VENV ?= .venv
 BIN := $(VENV)/bin
+PYTHON ?= python3
+UV_VERSION := 0.13.15
 export CARGO_TARGET_DIR ?= $(CURDIR)/target
 DEMO_OUT ?= out/demo
+# locked: the versions of requirements/test.txt; latest: the newest that pyproject.toml allows.
+RESOLVE ?= locked
 
-.PHONY: demo test lint develop bench fuzz
+UV := $(BIN)/uv
+UV_PIP = $(UV) pip --quiet --python $(BIN)/python
+LOCK_FLAGS = --universal --python-version 3.11 --generate-hashes --upgrade --quiet
 
-$(BIN)/maturin:
-	python3 -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet "maturin>=1.8,<2"
+.PHONY: demo test test-latest lint develop bench fuzz lock FORCE
 
-develop: $(BIN)/maturin
-	VIRTUAL_ENV=$(abspath $(VENV)) $(BIN)/maturin develop --release --extras test,dev
+$(UV):
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check "uv==$(UV_VERSION)"
+
+$(VENV)/.installed-locked: requirements/test.txt | $(UV)
+	$(UV_PIP) install --require-hashes -r requirements/test.txt
+	touch $@
+
+$(VENV)/.installed-latest: FORCE | $(UV)
+	$(UV_PIP) install --upgrade -r pyproject.toml --extra test --extra dev
+	touch $@
+
+$(VENV)/.installed-bench: requirements/bench.txt $(VENV)/.installed-locked
+	$(UV_PIP) install --require-hashes -r requirements/bench.txt
+	touch $@
+
+develop: $(VENV)/.installed-$(RESOLVE)
+	VIRTUAL_ENV=$(abspath $(VENV)) $(BIN)/maturin develop --release --locked
 
 demo: develop
 	$(BIN)/medic demo --out $(DEMO_OUT)
 
-test: $(BIN)/maturin
-	cargo test --release -p medic-core
-	$(MAKE) develop
+# Everything the repository ships is compiled: the extension, the core's tests, its criterion
+# benches and the fuzz targets (checked only: running them needs nightly, `make fuzz`).
+test: develop
+	cargo test --release --locked -p medic-core
+	cargo bench --no-run --locked -p medic-core
+	cargo check --locked --manifest-path fuzz/Cargo.toml
 	$(BIN)/python -m pytest -q
 
+# The same tests against the newest releases of every Python dependency, in their own venv:
+# how a new release's breakage is found on purpose. Refresh the lock with `make lock`.
+test-latest:
+	$(MAKE) test VENV=.venv-latest RESOLVE=latest
+
+lock: | $(UV)
+	$(UV) pip compile pyproject.toml --extra test --extra dev $(LOCK_FLAGS) -o requirements/test.txt
+	$(UV) pip compile pyproject.toml --extra test --extra dev --extra bench $(LOCK_FLAGS) \
+		-c requirements/test.txt -o requirements/bench.txt
+
 lint: develop
-	cargo clippy --workspace --all-targets --release -- -D warnings
+	cargo clippy --workspace --all-targets --release --locked -- -D warnings
 	cargo fmt --all --check
 	$(BIN)/ruff check python tests benchmarks examples
 	$(BIN)/ruff format --check python tests benchmarks examples
 	$(BIN)/python -m mypy.stubtest medic._core
 
-# Benchmarks print the README's performance tables. The `bench` extra (CHOLMOD through
-# scikit-sparse) builds against Debian's libsuitesparse-dev and libopenblas-dev.
-bench: $(BIN)/maturin
-	VIRTUAL_ENV=$(abspath $(VENV)) $(BIN)/maturin develop --release --extras test,dev,bench
+# Benchmarks print the README's performance tables. The bench lock adds the peers (CHOLMOD
+# through scikit-sparse, which builds against Debian's libsuitesparse-dev and libopenblas-dev;
+# NVIDIA Newton's XPBD on warp's CPU back end) at the test lock's versions of the rest.
+bench: develop $(VENV)/.installed-bench
 	mkdir -p out && $(BIN)/medic bench --json out/bench.json
 	$(BIN)/python benchmarks/solver_convergence.py
 	$(BIN)/python benchmarks/jacobian.py

@@ -27,9 +27,9 @@ class CountingPSM:
         return getattr(self.psm, name)
 
 
-@pytest.fixture(scope="module")
-def session():
-    scene = builtin_scene("p1").with_overrides({"params.steps": 4})
+def requested(steps=4):
+    """A fresh P1 world and an assistant that has made its request (each test owns its own)."""
+    scene = builtin_scene("p1").with_overrides({"params.steps": steps})
     world = PhantomWorld(scene, seed=0)
     arm = CountingPSM(world.psm)
     stream = medic.psm.CommandStream(arm, clock=world.clock, limits=SafetyLimits())
@@ -39,21 +39,23 @@ def session():
     q = np.array([scene.dissection.q1, scene.dissection.q2])
     pixels = world.left_camera.project(q)[:, ::-1]
     selection = assistant.request(left, right, *pixels)
-    return world, arm, assistant, selection, q, pixels, (left, right)
+    return world, arm, assistant, selection, q, (left, right)
 
 
-def test_request_locates_the_target_and_selects_a_visible_face(session):
-    world, arm, assistant, selection, q, pixels, _ = session
+def test_request_locates_the_target_and_selects_a_visible_face():
+    world, arm, assistant, selection, q, _ = requested()
     located = assistant.dissection.points(assistant.x0)
-    # Within the 2 mm the target may lie off the surface (stereo rounds the crease by ~1 mm).
-    assert np.linalg.norm(located - q, axis=1).max() < 2e-3
+    # As the README states: the ends located from the two pixels lie 1.0 and 1.3 mm from the
+    # true ones (stereo rounds the crease), and the wedges measured about them are 49–61°
+    # (mean 53.1°) on the 45° groove; asserted with margins of 0.5 mm and 2°.
+    assert np.linalg.norm(located - q, axis=1).max() <= 1.3e-3 + 0.5e-3
     assert assistant.visible[selection.face]
-    assert np.allclose(np.nanmean(assistant.initial_wedge_deg), 45.0, atol=10.0)
+    assert abs(np.nanmean(np.asarray(assistant.initial_wedge_deg, dtype=float)) - 53.1) <= 2.0
     assert arm.servo_calls == 0  # perception and APS do not move the arm
 
 
-def test_approach_then_steps_command_only_through_the_stream(session):
-    world, arm, assistant, *_ = session
+def test_approach_then_steps_command_only_through_the_stream():
+    world, arm, assistant, *_ = requested(steps=4)
     assistant.approach()
     assert world.in_contact, "the tool reached the truth tissue"
     assert assistant.status == "in contact"
@@ -66,10 +68,12 @@ def test_approach_then_steps_command_only_through_the_stream(session):
         assert record.error_rms is not None and np.isfinite(record.error_rms)
         assert record.solver["converged"]
     assert [r.index for r in assistant.records] == [0, 1, 2]
+    assert assistant.status == "in contact" and not assistant.done  # one step left
 
 
-def test_a_frame_without_tissue_holds_the_arm_and_is_recorded(session):
-    world, arm, assistant, *_ = session
+def test_a_frame_without_tissue_holds_the_arm_counts_as_a_step_and_is_recorded():
+    world, arm, assistant, *_ = requested(steps=2)
+    assistant.approach()
     black = np.zeros((480, 640, 3), dtype=np.uint8)
     before = arm.servo_calls
     record = assistant.step(black, black)
@@ -77,14 +81,16 @@ def test_a_frame_without_tissue_holds_the_arm_and_is_recorded(session):
     assert record.status == "held" and not record.commanded
     assert record.events[0]["kind"] == "hold"
     assert record.events[0]["error"] == "PerceptionError"
-    assert assistant.status == "out of steps"  # the fourth of four steps
+    assert not assistant.done
+    assistant.step(black, black)
+    assert assistant.status == "out of steps"  # the second of two steps, both held
     assert assistant.done
     with pytest.raises(medic.MedicError):
         assistant.step(black, black)
 
 
-def test_a_pixel_without_depth_is_a_perception_error(session):
-    world, arm, assistant, selection, q, pixels, (left, right) = session
+def test_a_pixel_without_depth_is_a_perception_error():
+    world, arm, assistant, selection, q, (left, right) = requested()
     points = world.stereo.point_cloud(left, right)
     with pytest.raises(medic.PerceptionError, match="no depth"):
         assistant.pixel_point(points, [-50.0, -50.0])

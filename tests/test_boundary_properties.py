@@ -157,6 +157,7 @@ def assert_both_branches(counts: Counter, name: str, calls_per_case: int = 1) ->
 _BOX = box((0.02, 0.02, 0.01), cell=0.005)
 
 
+@pytest.mark.filterwarnings("ignore::medic.MeshWarning")  # corrupted vertices invert tets
 def test_tet_mesh_accepts_or_raises_mesh_error():
     counts: Counter = Counter()
     tets = st.sampled_from([np.int64, np.int32, np.uint32]).map(_BOX.tets.astype)

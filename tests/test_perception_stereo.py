@@ -14,6 +14,10 @@ from medic.perception import SGBMMatcher, SGBMParams, StereoCamera, segment_tiss
 from medic.world import endoscope
 
 BASELINE = 0.005
+# The stereo clouds' distances to the true surface are asserted as the figure measured and
+# quoted in the README plus this margin (m): the renders are seeded, so what moves them is a
+# new OpenCV release (`make test-latest`), not chance.
+MARGIN = 0.1e-3
 
 
 def marker_band(phantom):
@@ -166,13 +170,12 @@ def test_point_cloud_of_the_default_scene_lies_on_the_true_surface(default_view,
         f"{median * 1e3:.3f} mm, 90th percentile {p90 * 1e3:.3f} mm"
     )
     assert coverage >= 0.95
-    assert median <= 0.0015
-    assert median <= 0.0005  # measured 0.30 mm
-    assert p90 <= 0.0015
+    assert median <= 0.30e-3 + MARGIN
+    assert p90 <= 0.63e-3 + MARGIN
 
 
-@pytest.mark.parametrize("distance", [0.08, 0.12])
-def test_point_cloud_at_8_and_12_cm(phantom, deformed, truth, distance):
+@pytest.mark.parametrize(("distance", "claimed"), [(0.08, 0.17e-3), (0.12, 0.41e-3)])
+def test_point_cloud_at_8_and_12_cm(phantom, deformed, truth, distance, claimed):
     left = endoscope(phantom.crease.mean(axis=0), distance=distance)
     right = left.stereo_right(BASELINE)
     frame = render(phantom, deformed, left, right, seed=2)
@@ -180,7 +183,7 @@ def test_point_cloud_at_8_and_12_cm(phantom, deformed, truth, distance):
     points = camera.point_cloud(frame.left, frame.right, segment_tissue(frame.left))
     median = np.median(surface_distances(truth, points))
     print(f"640x480 at {distance * 100:.0f} cm: median distance {median * 1e3:.3f} mm")
-    assert median <= 0.0015
+    assert median <= claimed + MARGIN
 
 
 def test_point_cloud_at_1280x1024(phantom, deformed, truth):
@@ -192,7 +195,7 @@ def test_point_cloud_at_1280x1024(phantom, deformed, truth):
     median = np.median(surface_distances(truth, points))
     print(f"1280x1024 at 10 cm: {len(points)} points, median distance {median * 1e3:.3f} mm")
     assert len(points) > 500_000
-    assert median <= 0.0015
+    assert median <= 0.17e-3 + MARGIN
 
 
 def test_converging_rig_with_different_intrinsics(phantom, deformed, truth):
@@ -214,7 +217,7 @@ def test_converging_rig_with_different_intrinsics(phantom, deformed, truth):
     points = camera.point_cloud(frame.left, frame.right, tissue)
     median = np.median(surface_distances(truth, points))
     print(f"converging rig: median distance {median * 1e3:.3f} mm")
-    assert median <= 0.0015
+    assert median <= 0.28e-3 + MARGIN
     # The mask is in the original left image: only its left half gives points there.
     half = tissue.copy()
     half[:, 320:] = False

@@ -98,6 +98,13 @@ def true_top_samples(phantom, x, n, seed=0):
 # --- from the stereo pipeline ---------------------------------------------------------------
 
 
+# What the README states of the stereo reconstruction (measured: surface RMS 0.16 / 0.25 mm,
+# largest wedge error 0.88 / 2.01 degrees), asserted with margins of 0.1 mm and 0.5 degrees:
+# the renders are seeded, so only a new OpenCV release moves them.
+CLAIMED = {"rest": (0.16e-3, 0.9), "deformed": (0.25e-3, 2.0)}
+RMS_MARGIN, WEDGE_MARGIN = 0.1e-3, 0.5
+
+
 @pytest.mark.parametrize("state", ["rest", "deformed"])
 def test_reconstruction_of_the_rendered_phantom(phantom, states, clouds, state):
     points, target = clouds[state]
@@ -121,10 +128,11 @@ def test_reconstruction_of_the_rendered_phantom(phantom, states, clouds, state):
         f"{expected.initial_wedge_deg.min():.1f}..{expected.initial_wedge_deg.max():.1f}), "
         f"max |error| {np.abs(error).max():.2f} deg"
     )
-    assert rms <= 0.002 and back <= 0.002
-    assert rms <= 0.0005  # measured 0.2-0.3 mm
-    np.testing.assert_allclose(measured, ANGLE, atol=5.0)
-    np.testing.assert_allclose(error, 0.0, atol=5.0)
+    claimed_rms, claimed_wedge = CLAIMED[state]
+    assert rms <= claimed_rms + RMS_MARGIN and back <= claimed_rms + RMS_MARGIN
+    np.testing.assert_allclose(error, 0.0, atol=claimed_wedge + WEDGE_MARGIN)
+    if state == "rest":
+        np.testing.assert_allclose(measured, ANGLE, atol=claimed_wedge + WEDGE_MARGIN)
     # The bottom is on the table, fixed; the volume is the block's less the groove.
     assert np.all(mesh.vertices[fixed, 2] == 0.0) and len(fixed) == mesh.n_vertices // 7
     assert mesh.volume() == pytest.approx(phantom.mesh.volume(), rel=0.03)
