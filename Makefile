@@ -11,7 +11,7 @@ DEMO_OUT ?= out/demo
 RESOLVE ?= locked
 
 UV := $(BIN)/uv
-UV_PIP = $(UV) pip --quiet --python $(BIN)/python
+UV_FLAGS = --quiet --python $(BIN)/python
 LOCK_FLAGS = --universal --python-version 3.11 --generate-hashes --upgrade --quiet
 
 .PHONY: demo test test-latest lint develop bench fuzz lock FORCE
@@ -21,15 +21,15 @@ $(UV):
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check "uv==$(UV_VERSION)"
 
 $(VENV)/.installed-locked: requirements/test.txt | $(UV)
-	$(UV_PIP) install --require-hashes -r requirements/test.txt
+	$(UV) pip install $(UV_FLAGS) --require-hashes -r requirements/test.txt
 	touch $@
 
 $(VENV)/.installed-latest: FORCE | $(UV)
-	$(UV_PIP) install --upgrade -r pyproject.toml --extra test --extra dev
+	$(UV) pip install $(UV_FLAGS) --upgrade -r pyproject.toml --extra test --extra dev
 	touch $@
 
 $(VENV)/.installed-bench: requirements/bench.txt $(VENV)/.installed-locked
-	$(UV_PIP) install --require-hashes -r requirements/bench.txt
+	$(UV) pip install $(UV_FLAGS) --require-hashes -r requirements/bench.txt
 	touch $@
 
 develop: $(VENV)/.installed-$(RESOLVE)
