@@ -43,7 +43,7 @@ def assert_same(objective: medic.ExposureObjective, x: np.ndarray) -> NumpyObjec
     j_ours, j_peer = objective.jacobian(x), peer.jacobian(x)
     assert j_peer.shape == j_ours.shape == (4 * objective.n_pairs, 3 * len(x))
     scale = max(np.linalg.norm(j_ours), 1.0)
-    assert np.linalg.norm(j_peer - j_ours) <= 1e-10 * scale
+    assert np.linalg.norm(j_peer - j_ours) <= 1e-12 * scale  # measured: equal
     np.testing.assert_array_equal(j_peer[~valid], 0.0)
     return peer
 

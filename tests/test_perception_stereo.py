@@ -116,8 +116,9 @@ def test_sgbm_on_the_middlebury_motorcycle_through_the_rectification():
     truth = cv2.remap(truth, mx, my, cv2.INTER_NEAREST, borderValue=np.nan)
     coverage, bad = disparity_scores(estimate, truth)
     print(f"motorcycle via StereoCamera: coverage {coverage:.3f}, bad (> 2 px) {bad:.3f}")
-    assert coverage >= 0.80
-    assert bad <= 0.10
+    # The README's figures (91 %, 6.9 %), within a point.
+    assert coverage >= 0.91 - 0.01
+    assert bad <= 0.069 + 0.01
     # The search range came from the calibration and depth_range: f·B / (10 m, 1.5 m).
     assert camera.matcher.min_disparity == int(np.floor(MOTO_F * MOTO_BASELINE / 10.0))
     assert camera.matcher.max_disparity >= MOTO_F * MOTO_BASELINE / 1.5
@@ -128,8 +129,8 @@ def test_sgbm_on_the_middlebury_motorcycle_as_shipped():
     matcher = SGBMMatcher(0.0, 80.0, (741, 500))
     coverage, bad = disparity_scores(matcher(left, right), disparity)
     print(f"motorcycle, SGBM on the shipped pair: coverage {coverage:.3f}, bad {bad:.3f}")
-    assert coverage >= 0.80
-    assert bad <= 0.10
+    assert coverage >= 0.926 - 0.01  # measured 92.6 % and 5.9 %, within a point
+    assert bad <= 0.059 + 0.01
     # Without the left padding OpenCV leaves the first 80 columns unmatched.
     unpadded = SGBMMatcher(0.0, 80.0, (741, 500), SGBMParams(pad=False))(left, right)
     assert np.isnan(unpadded[:, :70]).all()

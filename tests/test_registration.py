@@ -53,6 +53,11 @@ def registered(pushed_truth, *, surfels: bool):
     return model, observation, x
 
 
+# The README's figures, per pairing: the registered surface's mean distance to the cloud (m)
+# and the drop of the RMS vertex error (0.426 mm undeformed), asserted within 0.01 mm and 20 %.
+CLAIMED = {True: (0.009e-3, 6.2), False: (0.038e-3, 1.84)}
+
+
 @pytest.mark.parametrize("surfels", [True, False])
 def test_registration_recovers_an_unmodelled_push(pushed_truth, surfels):
     phantom, x_truth, cloud, _ = pushed_truth
@@ -65,13 +70,14 @@ def test_registration_recovers_an_unmodelled_push(pushed_truth, surfels):
     fit_before = surface_distance(mesh, mesh.vertices, cloud).mean()
     fit_after = surface_distance(mesh, x, cloud).mean()
     print(f"cloud to surface: {fit_before * 1e3:.3f} mm -> {fit_after * 1e3:.3f} mm")
-    assert fit_after <= 0.1e-3 and fit_before / fit_after >= 3.0
+    claimed_fit, claimed_drop = CLAIMED[surfels]
+    assert fit_after <= claimed_fit + 0.01e-3
     # Vertex error. Surfels let the fit slide along the observed surface, so the elastic
-    # energy places it (measured 6.2×: 0.426 -> 0.069 mm). Pairs with the cloud's discrete
-    # points pin it along the surface instead (measured 1.84×; the loop's setting, for speed).
+    # energy places it (0.069 mm). Pairs with the cloud's discrete points pin it along the
+    # surface instead (0.231 mm; the loop's setting, for speed).
     before, after = rms(mesh.vertices - x_truth), rms(x - x_truth)
     print(f"RMS vertex error: undeformed {before * 1e3:.3f} mm, registered {after * 1e3:.3f} mm")
-    assert before / after >= (3.0 if surfels else 1.5)
+    assert before / after >= 0.8 * claimed_drop
     # Every outer iteration lowers the total energy: Newton lowers it for fixed pairs, and
     # re-pairing lowers it again (nearest points or surfels; held pairs: docs/decisions.md).
     energy = report.total_energy
@@ -98,7 +104,8 @@ def test_surfels_recover_the_tangential_motion(pushed_truth):
             f"surfels={surfels}: along {along[surfels] * 1e3:.3f} mm, across "
             f"{np.sqrt(np.mean(across**2)) * 1e3:.3f} mm"
         )
-    assert along[True] <= 0.5 * along[False]
+    # The README's 0.13 against 0.46 mm (a ratio of 0.28), within 0.07.
+    assert along[True] <= 0.35 * along[False]
 
 
 def test_no_points_fall_back_to_the_prediction(pushed_truth):

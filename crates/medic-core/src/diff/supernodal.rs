@@ -402,17 +402,19 @@ pub(super) mod tests {
             .iter()
             .zip(&two)
             .all(|(x, y)| x.to_bits() == y.to_bits()));
+        // The same operations in the same order as faer's sequential factor: equal bit for bit.
         let reference = faer_factor(&symbolic, &a);
-        let scale = reference.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let error = one
+        let differing = one
             .iter()
             .zip(&reference)
-            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-        println!(
-            "tree vs faer factor: max |ΔL| / max |L| = {:e}",
-            error / scale
+            .filter(|(x, y)| x.to_bits() != y.to_bits())
+            .count();
+        assert_eq!(
+            differing,
+            0,
+            "{differing} of {} factor entries differ",
+            one.len()
         );
-        assert!(error <= 1e-13 * scale, "{:e}", error / scale);
     }
 
     #[test]
@@ -438,8 +440,9 @@ pub(super) mod tests {
         let bv = nalgebra::DVector::from_column_slice(&b);
         let residual = (&m * nalgebra::DVector::from_column_slice(&x) - &bv).norm() / bv.norm();
         println!("f32 factor and solve: relative residual {residual:e}");
-        // Single precision: well within 1e-5, and not to f64 round-off.
-        assert!((1e-12..=1e-5).contains(&residual), "{residual:e}");
+        // Single precision (measured 1.4e-7; 8e-7 on the 5 mm phantom's Hessian, the README's
+        // figure): within 1e-6, and not to f64 round-off.
+        assert!((1e-12..=1e-6).contains(&residual), "{residual:e}");
     }
 
     #[test]
