@@ -2,8 +2,8 @@
 visibility, registered solve, J_d, and J_O + control over a 40-step push in the simulated P1
 world, on the default model phantom and on the reconstructed model (medic.bench's push), for
 each of medic.bench's world seeds and their mean; with the Newton iterations per registered
-solve (of which local steps) and the model's inverted tets at the end of the push (the exact
-Hessian there is not positive definite, so J_d takes the PSD-projected one).
+solve (of which local steps), the steps whose J_d came from the exact Hessian, and the model's
+inverted tets at the end of the push.
 
     python benchmarks/control_iteration.py
 """
@@ -12,26 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 
-import medic
 from medic.bench.control_iteration import MODELS, SEEDS, per_stage_ms, push
-
-
-def inverted_tets(mesh: medic.TetMesh, x: np.ndarray) -> int:
-    """Tets of `mesh` whose signed volume at state `x` (m) has the opposite sign to rest."""
-
-    def signed_volumes(points: np.ndarray) -> np.ndarray:
-        p = points[mesh.tets]
-        return np.einsum(
-            "ij,ij->i", np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), p[:, 3] - p[:, 0]
-        )
-
-    return int(np.sum(signed_volumes(np.asarray(mesh.vertices)) * signed_volumes(x) < 0))
+from medic.mesh import inverted_tets
 
 
 def main() -> None:
     print(
         "| model | seed | visibility | registered solve | J_d | J_O + control | "
-        "control iteration | Newton its per solve (local steps) | steps (J_d fall-back) | "
+        "control iteration | Newton its per solve (local steps) | steps (exact J_d) | "
         "inverted tets at the end |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
@@ -46,13 +34,13 @@ def main() -> None:
             registration.append(t["registration"].mean())
             iterations = np.mean([r.solver["iterations"] for r in records])
             local = np.mean([r.solver["local_steps"] for r in records])
-            fallbacks = sum(bool(r.fallbacks) for r in records)
+            exact = sum(r.jacobian == "exact" for r in records)
             mesh = assistant.simulator.mesh
             print(
                 f"| {model_name} | {seed} | "
                 + " | ".join(f"{c.mean():.1f} / {c.max():.1f}" for c in cells)
-                + f" | {iterations:.2f} ({local:.2f}) | {len(records)} ({fallbacks}) | "
-                f"{inverted_tets(mesh, assistant.x)} of {mesh.n_tets} |"
+                + f" | {iterations:.2f} ({local:.2f}) | {len(records)} ({exact}) | "
+                f"{len(inverted_tets(mesh, assistant.x))} of {mesh.n_tets} |"
             )
         print(
             f"| {model_name} | mean | | {np.mean(registration):.1f} | | | {np.mean(means):.1f} "

@@ -6,6 +6,7 @@ import pytest
 from direct_jacobian import direct_jacobian
 
 import medic
+from medic.bench.equilibrium_jacobian import equilibrium_jacobian
 from medic.mesh import bottom_vertices, box, nearest_surface_face
 
 
@@ -37,6 +38,28 @@ def test_jacobian_matches_finite_differences_of_the_solve(scene):
         numeric[:, :, axis] = (plus - minus) / (2 * h)
     error = np.linalg.norm(jacobian - numeric) / np.linalg.norm(numeric)
     assert error <= 1e-4
+
+
+@pytest.mark.parametrize("volume_modulus", [0.0, 5e3])
+def test_jacobian_away_from_equilibrium_is_that_of_the_dead_load_equilibrium(scene, volume_modulus):
+    """At a state held off the elastic equilibrium (a pushed equilibrium moved by a smooth
+    0.2 mm field, as a registration moves it), J_d from the exact Hessian is the derivative of
+    the equilibrium under the loads that hold that state: central differences of that
+    equilibrium, solved with SciPy (medic.bench.equilibrium_jacobian)."""
+    mesh, fixed = scene
+    material = medic.Material(4e3, 6e3, volume_modulus=volume_modulus)
+    sim = medic.Simulator(mesh, fixed, material=material)
+    sim.couple(nearest_surface_face(mesh, (0.012, 0.014, 0.015)))
+    p = sim.p0 + [0.0005, 0.0, -0.002]
+    x = sim.solve(mesh.vertices, p)
+    free = sim.free_vertices
+    x[free] += 2e-4 * np.sin(mesh.vertices[free] * [200.0, 150.0, 300.0])
+    assert np.abs(sim.gradient(x, p)[free]).max() > 1e-3  # well off equilibrium
+    analytic = sim.jacobian(x, p)
+    numeric = equilibrium_jacobian(sim, x, p)
+    error = np.linalg.norm(analytic - numeric) / np.linalg.norm(numeric)
+    print(f"E_v {volume_modulus:g} Pa: J_d vs the dead-load equilibrium's differences {error:.1e}")
+    assert error <= 1e-5
 
 
 def test_candidate_jacobian_equals_coupling_the_face(scene):

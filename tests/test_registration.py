@@ -148,3 +148,51 @@ def test_bad_observations_raise(pushed_truth):
     model.params = medic.SolverParams(method="xpbd")
     with pytest.raises(medic.ParameterError, match="newton"):
         model.solve(mesh.vertices, np.zeros(3), observation=short)
+
+
+@pytest.mark.parametrize("surfels", [False, True])
+def test_registered_jacobian_matches_central_differences_of_the_held_solve(pushed_truth, surfels):
+    """The model coupled at a face the truth's push did not touch, pushed 1 mm and registered:
+    J_d of the registered problem against central differences of the registered solve with
+    its correspondences held, converged tightly."""
+    phantom, _, cloud, camera = pushed_truth
+    mesh = phantom.mesh
+    params = medic.SolverParams(method="newton", tolerance=1e-12, max_iterations=100)
+    model = medic.Simulator(mesh, phantom.fixed, params=params)
+    model.couple(nearest_surface_face(mesh, [0.06, 0.02, 0.03]))
+    visible = medic.visible_faces(mesh, mesh.vertices, camera)
+    observation = medic.PointCloudObservation(cloud, visible, surfels=surfels)
+    p = model.p0 + [0.0005, 0.0, -0.001]
+    x = model.solve(mesh.vertices, p, observation=observation)
+    assert model.last_report.converged
+    analytic = model.jacobian(x, p, registered=True)
+    np.testing.assert_allclose(model.solve(x, p, hold_correspondences=True), x, atol=1e-12)
+    # 0.1 µm: a surfel term whose point lies within a micrometre of its disc's rim changes its
+    # curvature there (the terms are C¹), so wider steps straddle it (6 % off at 1 µm).
+    h = 1e-7
+    numeric = np.zeros_like(analytic)
+    for axis in range(3):
+        step = np.eye(3)[axis] * h
+        plus = model.solve(x, p + step, hold_correspondences=True)
+        minus = model.solve(x, p - step, hold_correspondences=True)
+        numeric[:, :, axis] = (plus - minus) / (2 * h)
+    error = np.linalg.norm(analytic - numeric) / np.linalg.norm(numeric)
+    elastic = model.jacobian(x, p, curvature="projected")
+    print(
+        f"surfels={surfels}: registered J_d vs central differences {error:.2e}; the elastic "
+        f"J_d is {np.linalg.norm(elastic - numeric) / np.linalg.norm(numeric):.2f} away"
+    )
+    assert error <= 1e-5
+    np.testing.assert_array_equal(analytic[model.coupled_vertices], np.eye(3)[None].repeat(3, 0))
+
+
+def test_registered_jacobian_needs_a_registered_solve(pushed_truth):
+    phantom, _, _, _ = pushed_truth
+    model = medic.Simulator(phantom.mesh, phantom.fixed)
+    model.couple(nearest_surface_face(phantom.mesh, [0.06, 0.02, 0.03]))
+    with pytest.raises(medic.ParameterError, match="no registered solve"):
+        model.jacobian(phantom.mesh.vertices, model.p0, registered=True)
+    with pytest.raises(medic.ParameterError, match="no registered solve"):
+        model.solve(phantom.mesh.vertices, model.p0, hold_correspondences=True)
+    with pytest.raises(medic.ParameterError, match="exact curvature"):
+        model.jacobian(phantom.mesh.vertices, model.p0, curvature="projected", registered=True)

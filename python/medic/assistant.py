@@ -47,6 +47,7 @@ from medic._core import (
     select_assistance_position,
 )
 from medic.contact import SurfaceIndex, pressed_face
+from medic.mesh import inverted_tets
 from medic.perception import ColorSegmenter, Segmenter, StereoCamera, voxel_downsample
 from medic.psm import CommandStream
 from medic.reconstruction import reconstruct
@@ -141,6 +142,8 @@ class AssistantParams:
     (docs/decisions.md)."""
     distance_modulus: float = 5e3
     shape_modulus: float = 5e3
+    volume_modulus: float = 0.0
+    """The model's volume-constraint modulus E_v (Pa; 0: no volume terms)."""
     visibility_stride: int = 4
     max_held_frames: int = 10
     """Held frames in a row (missing or bad data) after which the loop ends as "failed"."""
@@ -194,6 +197,11 @@ class StepRecord:
     events: list[dict[str, Any]] = field(default_factory=list)
     timings_ms: dict[str, float] = field(default_factory=dict)
     solver: dict[str, Any] = field(default_factory=dict)
+    inverted_tets: int | None = None
+    """The model's tets inverted at this step's registered state (None before registration)."""
+    jacobian: str | None = None
+    """The Hessian J_d came from: "exact", or "projected" where the exact one was not positive
+    definite (a fall-back, also in ``fallbacks``); None when the step computed no J_d."""
 
     @property
     def wedge_mean_deg(self) -> float | None:
@@ -216,6 +224,8 @@ class StepRecord:
             "events": self.events,
             "timings_ms": self.timings_ms,
             "solver": self.solver,
+            "inverted_tets": self.inverted_tets,
+            "jacobian": self.jacobian,
         }
 
 
@@ -290,7 +300,7 @@ class Assistant:
             )
         else:
             mesh, fixed = model
-        material = Material(p.distance_modulus, p.shape_modulus)
+        material = Material(p.distance_modulus, p.shape_modulus, volume_modulus=p.volume_modulus)
         self.simulator = Simulator(
             mesh,
             fixed,
@@ -602,6 +612,7 @@ class Assistant:
                 f"{self._registration_energy:.3e} J (more than ×{self.params.divergence_factor})"
             )
         self._registration_energy = energy
+        record.inverted_tets = len(inverted_tets(sim.mesh, x))
         x_prev, self.x = self.x, x
         load, tangential = self._contact_loads(x, p_model)
         record.solver["normal_load"], record.solver["tangential_load"] = load, tangential
@@ -742,12 +753,14 @@ class Assistant:
             try:
                 jacobian = self.simulator.jacobian(x, p_model)
                 self._exact_jacobian_failed = None
+                record.jacobian = "exact"
                 return jacobian
             except SolverError:
                 self._exact_jacobian_failed = failed = step
         record.fallbacks.append(
             f"J_d from the PSD-projected Hessian (the exact one was not PD at step {failed})"
         )
+        record.jacobian = "projected"
         return self.simulator.jacobian(x, p_model, curvature="projected")
 
 

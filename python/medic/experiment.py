@@ -159,6 +159,9 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
         "marker_pixels_final",
         "wedge_deg_initial",
         "wedge_deg_final",
+        "jacobian_steps",
+        "exact_jacobian_steps",
+        "max_inverted_tets",
     ]
     return {
         **base,
@@ -289,6 +292,8 @@ def summarise(table: str, results: list[dict[str, Any]]) -> dict[str, Any]:
             "rho_mean": float(rho.mean()) if len(rho) else None,
             "rho_std": float(rho.std(ddof=1)) if len(rho) > 1 else None,
             "success_rate": float(np.mean([r["success"] for r in valid])) if valid else None,
+            "exact_jacobian_share": _share(valid, "exact_jacobian_steps", "jacobian_steps"),
+            "max_inverted_tets": max((r.get("max_inverted_tets", 0) for r in valid), default=0),
             "rho_by_seed": {str(r["seed"]): r.get("rho") for r in group},
             "status_by_seed": {str(r["seed"]): r.get("status") for r in group},
         }
@@ -302,6 +307,12 @@ def summarise(table: str, results: list[dict[str, Any]]) -> dict[str, Any]:
         row["reference"] = reference["row"]
         row["paired_difference"] = None if row is reference else _paired(row, reference)
     return {"table": table, "rows": summary_rows}
+
+
+def _share(results: list[dict[str, Any]], part: str, whole: str) -> float | None:
+    """Σ part / Σ whole over ``results`` (None where whole sums to 0)."""
+    total = sum(r.get(whole, 0) for r in results)
+    return sum(r.get(part, 0) for r in results) / total if total else None
 
 
 def _paired(row: dict[str, Any], reference: dict[str, Any]) -> dict[str, Any] | None:
@@ -331,8 +342,8 @@ def to_markdown(summary: dict[str, Any]) -> str:
     """The table in the paper's layout (Tables I/II) plus the paired differences."""
     lines = [
         "| Method | Phantom | n | ρ (mean ± std) | Success (ρ > 1.25) | vs reference: Δρ [95 % CI] "
-        "| invalid | crashed |",
-        "|---|---|---|---|---|---|---|---|",
+        "| exact J_d | most inverted tets | invalid | crashed |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in summary["rows"]:
         rho = (
@@ -348,9 +359,11 @@ def to_markdown(summary: dict[str, Any]) -> str:
             else f"{paired['mean']:+.2f} [{paired['ci95'][0]:+.2f}, {paired['ci95'][1]:+.2f}]"
         )
         method = " ".join([row["method"], *(f"{k}={v:g}" for k, v in row["overrides"])])
+        exact = "—" if row["exact_jacobian_share"] is None else f"{row['exact_jacobian_share']:.0%}"
         lines.append(
             f"| {method} | {row['phantom'].upper()} | {row['n']} | {rho} | {success} | "
-            f"{delta} | {row['invalid']} | {len(row['crashed'])} |"
+            f"{delta} | {exact} | {row['max_inverted_tets']} | {row['invalid']} | "
+            f"{len(row['crashed'])} |"
         )
     return "\n".join(lines)
 

@@ -369,6 +369,9 @@ class MaterialSpec(_Spec):
     """Distance-constraint modulus E_d (Pa)."""
     shape_modulus: float = _key(5000.0, _number(">= 0"))
     """Shape-matching modulus E_s (Pa)."""
+    volume_modulus: float = _key(0.0, _number(">= 0"))
+    """Volume-constraint modulus E_v (Pa): resistance to volume change and inversion; 0 leaves
+    the volume terms out (the paper's model)."""
 
     def _check(self) -> None:
         if self.distance_modulus == 0.0 and self.shape_modulus == 0.0:

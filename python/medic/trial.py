@@ -167,6 +167,9 @@ def assist(
         "wedge_deg_initial": _mean(assistant.initial_wedge_deg),
         "wedge_deg_final": wedges[-1] if wedges else None,
         "timings_ms": _median_timings(records),
+        "jacobian_steps": sum(r.jacobian is not None for r in records),
+        "exact_jacobian_steps": sum(r.jacobian == "exact" for r in records),
+        "max_inverted_tets": max((r.inverted_tets or 0 for r in records), default=0),
         "events": world.events[events_start:],
         "records": [r.to_dict() for r in records],
     }

@@ -145,7 +145,7 @@ class PhantomWorld:
         if e_d > 0.0 and e_s > 0.0:
             ratio, product = e_d / e_s * self.modulus_factor, e_d * e_s
             e_d, e_s = math.sqrt(product * ratio), math.sqrt(product / ratio)
-        self.material = Material(e_d, e_s)
+        self.material = Material(e_d, e_s, volume_modulus=float(scene.material.volume_modulus))
         """The truth material (Pa)."""
         rest = self.truth_mesh.vertices
         centroids = rest[self.truth_mesh.tets].mean(axis=1)

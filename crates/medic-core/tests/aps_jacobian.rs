@@ -27,6 +27,7 @@ fn scene() -> Scene {
     let material = Material {
         distance_modulus: 4e3,
         shape_modulus: 6e3,
+        volume_modulus: 0.0,
     };
     let params = SolverParams {
         tolerance: 1e-12,

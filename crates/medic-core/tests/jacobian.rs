@@ -1,13 +1,15 @@
 //! The exact Hessian and J_d = dx/dp against central finite differences; the Schur-identity
-//! J_d of candidate faces; CG reuse; Newton against XPBD.
+//! J_d of candidate faces; CG reuse; Newton against XPBD — with and without volume terms where
+//! the energy matters.
 mod common;
 
 use common::{
-    box_scene, centroid, coupled_box, direct_jacobian, simulator, squashed, top_face_near,
+    box_scene, centroid, coupled_box, direct_jacobian, simulator, simulator_of, squashed,
+    top_face_near, MATERIALS,
 };
 use medic_core::diff::{Curvature, HessianMatrix, HessianPattern, ReusingSolver};
 use medic_core::dynamics::constraints::{Attachment, Attachments, Disc};
-use medic_core::dynamics::{Method, Simulator, SolverError, JACOBIAN_TOLERANCE};
+use medic_core::dynamics::{Material, Method, Simulator, SolverError, JACOBIAN_TOLERANCE};
 use nalgebra::{Matrix3, Vector3};
 
 fn relative_frobenius(a: &[Matrix3<f64>], b: &[Matrix3<f64>]) -> f64 {
@@ -81,8 +83,14 @@ fn relative_error_to_gradient_differences(
 
 #[test]
 fn exact_hessian_matches_differences_of_the_gradient() {
+    for material in MATERIALS {
+        exact_hessian_matches_differences_of_the_gradient_for(material);
+    }
+}
+
+fn exact_hessian_matches_differences_of_the_gradient_for(material: Material) {
     let (mesh, fixed) = box_scene();
-    let sim = simulator(&mesh, &fixed, Method::Newton);
+    let sim = simulator_of(&mesh, &fixed, Method::Newton, material);
     let energy = sim.energy_terms();
     let pattern = HessianPattern::new(&mesh, sim.boundary().fixed_mask()).unwrap();
     // A deformed state: twist, stretch and a deterministic jitter of ~0.4 mm.
@@ -120,7 +128,7 @@ fn exact_hessian_matches_differences_of_the_gradient() {
     let error = relative_error_to_gradient_differences(&pattern, &matrix, &x, &fixed, 1e-7, |x| {
         energy.gradient(x, &rotations_at(x))
     });
-    println!("exact Hessian vs differences of the gradient: {error:e}");
+    println!("exact Hessian vs differences of the gradient ({material:?}): {error:e}");
     assert!(error <= 1e-6, "relative Hessian error {error:e}");
 }
 
@@ -213,8 +221,9 @@ fn a_product_with_several_columns_equals_the_products_column_by_column() {
 fn jacobian_matches_finite_differences_at_rest_and_after_a_push() {
     let (mesh, fixed) = box_scene();
     let h = 1e-6; // m; the solves reach residual 1e-10, i.e. state errors ~1e-12 m
-    for (fx, fy) in [(0.012, 0.014), (0.02, 0.008), (0.006, 0.024)] {
-        let mut sim = simulator(&mesh, &fixed, Method::Newton);
+    let cases = [(0.012, 0.014), (0.02, 0.008), (0.006, 0.024)];
+    for (material, (fx, fy)) in MATERIALS.iter().flat_map(|m| cases.map(|c| (*m, c))) {
+        let mut sim = simulator_of(&mesh, &fixed, Method::Newton, material);
         let face = top_face_near(&mesh, fx, fy);
         sim.couple(mesh.vertices(), face, None).unwrap();
         let p0 = centroid(&mesh, face);
@@ -224,7 +233,7 @@ fn jacobian_matches_finite_differences_at_rest_and_after_a_push() {
             let analytic = sim.jacobian(&x, &p).unwrap();
             let numeric = finite_difference_jacobian(&mut sim, &x, &p, h);
             let error = relative_frobenius(&analytic, &numeric);
-            println!("J_d vs finite differences, face {face}: {error:e}");
+            println!("J_d vs finite differences, face {face} ({material:?}): {error:e}");
             assert!(
                 error <= 1e-4,
                 "face {face}: relative Frobenius error {error:e}"
@@ -299,21 +308,24 @@ fn newton_and_xpbd_reach_the_same_state() {
     let (mesh, fixed) = box_scene();
     let face = top_face_near(&mesh, 0.012, 0.014);
     let p = centroid(&mesh, face) + Vector3::new(0.0007, 0.0004, -0.002);
-    let mut xpbd = simulator(&mesh, &fixed, Method::Xpbd);
-    xpbd.couple(mesh.vertices(), face, None).unwrap();
-    let a = xpbd.solve(mesh.vertices(), &p).unwrap();
-    let mut newton_sim = simulator(&mesh, &fixed, Method::Newton);
-    newton_sim.couple(mesh.vertices(), face, None).unwrap();
-    let b = newton_sim.solve(mesh.vertices(), &p).unwrap();
-    let report = newton_sim.last_report().unwrap();
-    assert!(report.converged && report.iterations < 20, "{report:?}");
-    let gap = a
-        .iter()
-        .zip(&b)
-        .map(|(a, b)| (a - b).norm())
-        .fold(0.0, f64::max);
-    println!("Newton vs XPBD: max vertex distance {gap:e} m");
-    assert!(gap <= 1e-7, "Newton and XPBD differ by {gap:e} m");
+    for material in MATERIALS {
+        let mut xpbd = simulator_of(&mesh, &fixed, Method::Xpbd, material);
+        xpbd.couple(mesh.vertices(), face, None).unwrap();
+        let a = xpbd.solve(mesh.vertices(), &p).unwrap();
+        assert!(xpbd.last_report().unwrap().converged);
+        let mut newton_sim = simulator_of(&mesh, &fixed, Method::Newton, material);
+        newton_sim.couple(mesh.vertices(), face, None).unwrap();
+        let b = newton_sim.solve(mesh.vertices(), &p).unwrap();
+        let report = newton_sim.last_report().unwrap();
+        assert!(report.converged && report.iterations < 20, "{report:?}");
+        let gap = a
+            .iter()
+            .zip(&b)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        println!("Newton vs XPBD ({material:?}): max vertex distance {gap:e} m");
+        assert!(gap <= 1e-7, "Newton and XPBD differ by {gap:e} m");
+    }
 }
 
 #[test]

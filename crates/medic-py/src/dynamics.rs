@@ -12,7 +12,8 @@ use crate::exceptions::PARAMETER_ERROR;
 use crate::mesh::PyTetMesh;
 use crate::registration::{PyPointCloudObservation, PyRegistrationReport};
 
-/// Moduli (Pa) of the distance and shape-matching terms (DESIGN.md §3).
+/// Moduli (Pa) of the distance, shape-matching and volume terms (DESIGN.md §3); a volume
+/// modulus of 0 (the default) leaves the volume terms out, the paper's model.
 #[pyclass(name = "Material", module = "medic", frozen)]
 #[derive(Clone)]
 pub struct PyMaterial {
@@ -22,11 +23,17 @@ pub struct PyMaterial {
 #[pymethods]
 impl PyMaterial {
     #[new]
-    #[pyo3(signature = (distance_modulus = Material::default().distance_modulus, shape_modulus = Material::default().shape_modulus))]
-    fn new(distance_modulus: f64, shape_modulus: f64) -> PyResult<Self> {
+    #[pyo3(signature = (
+        distance_modulus = Material::default().distance_modulus,
+        shape_modulus = Material::default().shape_modulus,
+        *,
+        volume_modulus = Material::default().volume_modulus
+    ))]
+    fn new(distance_modulus: f64, shape_modulus: f64, volume_modulus: f64) -> PyResult<Self> {
         let inner = Material {
             distance_modulus,
             shape_modulus,
+            volume_modulus,
         };
         inner.validate().map_err(to_py)?;
         Ok(Self { inner })
@@ -44,10 +51,16 @@ impl PyMaterial {
         self.inner.shape_modulus
     }
 
+    /// E_v (Pa).
+    #[getter]
+    fn volume_modulus(&self) -> f64 {
+        self.inner.volume_modulus
+    }
+
     fn __repr__(&self) -> String {
         format!(
-            "Material(distance_modulus={}, shape_modulus={})",
-            self.inner.distance_modulus, self.inner.shape_modulus
+            "Material(distance_modulus={}, shape_modulus={}, volume_modulus={})",
+            self.inner.distance_modulus, self.inner.shape_modulus, self.inner.volume_modulus
         )
     }
 }
@@ -409,23 +422,32 @@ impl PySimulator {
 
     /// x = f(x_prev, p): the equilibrium reached from `x_prev` (N, 3) with the end effector at
     /// `p` (3,), metres; with `observation`, the state registered to its point cloud
-    /// (Algorithm 1 line 11; see `last_registration_report`).
-    #[pyo3(signature = (x_prev, p, *, observation = None))]
+    /// (Algorithm 1 line 11; see `last_registration_report`). `hold_correspondences=True`
+    /// (no observation) solves with the last registered solve's Chamfer terms, their
+    /// correspondences held: the map `jacobian(..., registered=True)` differentiates.
+    #[pyo3(signature = (x_prev, p, *, observation = None, hold_correspondences = false))]
     fn solve<'py>(
         &mut self,
         py: Python<'py>,
         x_prev: &Bound<'py, PyAny>,
         p: &Bound<'py, PyAny>,
         observation: Option<PyRef<'py, PyPointCloudObservation>>,
+        hold_correspondences: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
         let x_prev = arrays::points(x_prev, "x_prev", Arg::Parameter)?;
         let p = arrays::point(p, "p", Arg::Parameter)?;
         let sim = &mut self.inner;
-        let x = match observation {
-            None => detached(py, || sim.solve(&x_prev, &p))?,
-            Some(observation) => {
+        let x = match (observation, hold_correspondences) {
+            (None, false) => detached(py, || sim.solve(&x_prev, &p))?,
+            (None, true) => detached(py, || sim.solve_held(&x_prev, &p))?,
+            (Some(observation), false) => {
                 let observation = &observation.inner;
                 detached(py, || sim.solve_observed(&x_prev, &p, observation))?
+            }
+            (Some(_), true) => {
+                return Err(PARAMETER_ERROR.err(
+                    "hold_correspondences re-solves the last registration: pass no observation",
+                ))
             }
         };
         arrays::points_to_py(py, &x)
@@ -485,21 +507,36 @@ impl PySimulator {
 
     /// dx/dp (N, 3, 3) at `x` with the boundary conditions for `p` imposed: `[v, k, a]` =
     /// dx_{v,k}/dp_a, by implicit differentiation with the exact Hessian; coupled rows I, fixed 0.
-    /// `curvature="projected"` uses the per-element PSD-projected Hessian instead: the loop's
-    /// fall-back at a registered state whose exact Hessian is not positive definite.
-    #[pyo3(signature = (x, p, *, curvature = "exact"))]
+    /// `curvature="projected"` uses the per-element PSD-projected Hessian instead.
+    /// `registered=True` differentiates the last registered solve at its result `x`: the
+    /// elastic energy plus that solve's Chamfer terms, correspondences held (exact curvature
+    /// only; the loop's J_d).
+    #[pyo3(signature = (x, p, *, curvature = "exact", registered = false))]
     fn jacobian<'py>(
         &mut self,
         py: Python<'py>,
         x: &Bound<'py, PyAny>,
         p: &Bound<'py, PyAny>,
         curvature: &str,
+        registered: bool,
     ) -> PyResult<Bound<'py, PyAny>> {
         let curvature = parse_curvature(curvature)?;
+        if registered && curvature != Curvature::Exact {
+            return Err(PARAMETER_ERROR.err(
+                "the registered J_d takes the exact curvature (it is positive definite at the \
+                 registered minimum)",
+            ));
+        }
         let x = arrays::points(x, "x", Arg::Parameter)?;
         let p = arrays::point(p, "p", Arg::Parameter)?;
         let sim = &mut self.inner;
-        let jacobian = detached(py, || sim.jacobian_with(&x, &p, curvature))?;
+        let jacobian = detached(py, || {
+            if registered {
+                sim.registered_jacobian(&x, &p)
+            } else {
+                sim.jacobian_with(&x, &p, curvature)
+            }
+        })?;
         blocks_to_py(py, &jacobian)
     }
 

@@ -23,11 +23,16 @@ SEEDS = (0, 1, 2, 3)
 
 
 def in_contact(
-    model_name: str, steps: int = STEPS, seed: int = 0
+    model_name: str,
+    steps: int = STEPS,
+    seed: int = 0,
+    phantom: str = "p1",
+    overrides: dict[str, object] | None = None,
 ) -> tuple[medic.Assistant, PhantomWorld]:
-    """The full method in the P1 world of ``seed``, stall detection off, with ``model_name``
-    (one of MODELS) as the controller's model: requested and approached, ready to step."""
-    scene = builtin_scene("p1").with_overrides({"params.steps": steps})
+    """The full method in the world of the built-in scene ``phantom`` (P1 by default, with the
+    scene ``overrides``) and ``seed``, stall detection off, with ``model_name`` (one of
+    MODELS) as the controller's model: requested and approached, ready to step."""
+    scene = builtin_scene(phantom).with_overrides({**(overrides or {}), "params.steps": steps})
     world = PhantomWorld(scene, seed=seed)
     params = medic.AssistantParams.from_scene(scene)
     params = type(params)(**{**params.__dict__, "stall_steps": 10 * steps})
@@ -37,8 +42,8 @@ def in_contact(
     pixels = world.left_camera.project(q)[:, ::-1]
     model = None
     if model_name == MODELS[0]:
-        phantom = medic.mesh.groove_phantom(scene.phantom.angle_deg, cell=0.005)
-        model = (phantom.mesh, phantom.fixed)
+        groove = medic.mesh.groove_phantom(scene.phantom.angle_deg, cell=0.005)
+        model = (groove.mesh, groove.fixed)
     assistant.request(left, right, *pixels, model=model)
     assistant.approach()
     return assistant, world
@@ -67,7 +72,7 @@ def control_iteration(steps: int = STEPS, seeds: tuple[int, ...] = SEEDS) -> lis
     the note)."""
     rows = []
     for name in MODELS:
-        means, registration, largest, fallbacks, tets = [], [], 0.0, 0, 0
+        means, registration, largest, exact, with_jd, tets = [], [], 0.0, 0, 0, 0
         for seed in seeds:
             assistant, records = push(name, steps, seed)
             stages = per_stage_ms(records)
@@ -75,7 +80,8 @@ def control_iteration(steps: int = STEPS, seeds: tuple[int, ...] = SEEDS) -> lis
             means.append(float(total.mean()))
             registration.append(float(stages["registration"].mean()))
             largest = max(largest, float(total.max()))
-            fallbacks += sum(bool(r.fallbacks) for r in records)
+            exact += sum(r.jacobian == "exact" for r in records)
+            with_jd += sum(r.jacobian is not None for r in records)
             tets = assistant.simulator.mesh.n_tets
         per_seed = ", ".join(f"{m:.1f}" for m in means)
         rows.append(
@@ -85,8 +91,8 @@ def control_iteration(steps: int = STEPS, seeds: tuple[int, ...] = SEEDS) -> lis
                 f"mean over {len(seeds)} {steps}-step pushes (seeds {seeds[0]}–{seeds[-1]})",
                 float(np.mean(means)),
                 note=f"per seed {per_seed} ms; max {largest:.1f} ms; registered solve "
-                f"{np.mean(registration):.1f} ms per step (budget 15); J_d fall-back in "
-                f"{fallbacks} steps",
+                f"{np.mean(registration):.1f} ms per step (budget 15); J_d from the exact "
+                f"Hessian in {exact} of {with_jd} steps",
                 budget_ms=33.0,
                 tets=tets,
             )

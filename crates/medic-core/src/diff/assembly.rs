@@ -117,7 +117,7 @@ impl HessianMatrix {
             .par_chunks_mut(TET_ENTRIES)
             .enumerate()
             .for_each(|(t, out)| {
-                let blocks = energy.shape.hessian(x, t, &rotations[t], projected);
+                let blocks = energy.tet_hessian(x, t, &rotations[t], projected);
                 for (b, &(i, j)) in TET_BLOCKS.iter().enumerate() {
                     write_block(&mut out[b * 9..(b + 1) * 9], &blocks[i][j], 1.0);
                 }

@@ -1,21 +1,23 @@
 //! The elastic energy of DESIGN.md §3 (paper Eq. 1, ½ Cᵀ K C): its value, analytic gradient,
-//! per-vertex Gauss–Seidel blocks, and the dimensionless residual.
+//! per-tet Hessian blocks, per-vertex Gauss–Seidel blocks, and the dimensionless residual.
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use super::adjacency::Adjacency;
-use super::constraints::{DistanceConstraints, ShapeMatchingConstraints};
+use super::constraints::{DistanceConstraints, ShapeMatchingConstraints, VolumeConstraints};
 use super::Material;
 use crate::float::max_keeping_nan;
 use crate::mesh::TetMesh;
 
-/// E(x) = ½ Σ_e k_e C_e² + ½ Σ_t k_t Σ_i |C_{t,i}|² over a mesh.
+/// E(x) = ½ Σ_e k_e C_e² + ½ Σ_t k_t Σ_i |C_{t,i}|² + ½ Σ_t k^v_t (V_t − V_t⁰)² over a mesh.
 #[derive(Debug, Clone)]
 pub struct ElasticEnergy {
     /// Edge-length terms.
     pub distance: DistanceConstraints,
     /// Per-tet shape-matching terms.
     pub shape: ShapeMatchingConstraints,
+    /// Per-tet volume terms; `None` for a volume modulus of 0 (the paper's model).
+    pub volume: Option<VolumeConstraints>,
     adjacency: Adjacency,
     /// Per vertex, Σ over its tets of the shape-matching block's factor ¾ k_t (N/m): the
     /// Gauss–Seidel block's constant part ([`ShapeMatchingConstraints::vertex_block`]).
@@ -50,20 +52,25 @@ impl ElasticEnergy {
                 shape_edge_weight[e] += 0.25 * k;
             }
         }
+        let volume = (material.volume_modulus > 0.0)
+            .then(|| VolumeConstraints::new(mesh, material.volume_modulus, scale));
         Self {
             distance: DistanceConstraints::new(mesh, material.distance_modulus, scale),
             shape,
+            volume,
             adjacency,
             shape_block,
             shape_edge_weight,
-            characteristic_force: (material.distance_modulus + material.shape_modulus)
+            characteristic_force: (material.distance_modulus
+                + material.shape_modulus
+                + material.volume_modulus)
                 * edge
                 * edge,
         }
     }
 
-    /// F = (E_d + E_s) · L̄² (N), L̄ the mean rest edge length: the force that strains an edge
-    /// by 100 %. Residuals are gradients divided by F.
+    /// F = (E_d + E_s + E_v) · L̄² (N), L̄ the mean rest edge length: the force that strains
+    /// an edge by 100 %. Residuals are gradients divided by F.
     pub fn characteristic_force(&self) -> f64 {
         self.characteristic_force
     }
@@ -124,9 +131,60 @@ impl ElasticEnergy {
             .collect();
         let tets: Vec<f64> = (0..self.shape.tets.len())
             .into_par_iter()
-            .map(|t| self.shape.energy(x, t, &rotations[t]))
+            .map(|t| self.tet_energy(x, t, &rotations[t]))
             .collect();
         edges.iter().sum::<f64>() + tets.iter().sum::<f64>()
+    }
+
+    /// The energy (J) of tet t's terms (shape matching, and volume where present), with
+    /// `rotation` = polar(A_t(x)).
+    pub fn tet_energy(&self, x: &[Vector3<f64>], t: usize, rotation: &Matrix3<f64>) -> f64 {
+        let volume = self.volume.as_ref().map_or(0.0, |v| v.energy(x, t));
+        self.shape.energy(x, t, rotation) + volume
+    }
+
+    /// Adds `scale` × the gradient (N) of tet t's terms to `gradient` (rows per vertex), with
+    /// `rotation` = polar(A_t(x)): ∂E_t/∂x_i = k_t C_{t,i} for shape matching (R_t minimises
+    /// E_t), plus the volume term's.
+    pub fn add_tet_gradient(
+        &self,
+        x: &[Vector3<f64>],
+        t: usize,
+        rotation: &Matrix3<f64>,
+        scale: f64,
+        gradient: &mut [Vector3<f64>],
+    ) {
+        let tet = &self.shape.tets[t];
+        let k = scale * self.shape.stiffness[t];
+        for (c, &v) in self.shape.values(x, t, rotation).iter().zip(tet) {
+            gradient[v] += c * k;
+        }
+        if let Some(volume) = &self.volume {
+            for (g, &v) in volume.gradient(x, t).iter().zip(tet) {
+                gradient[v] += g * scale;
+            }
+        }
+    }
+
+    /// The 4×4 blocks (N/m) of tet t's Hessian (shape matching with the rotation's derivative,
+    /// plus the volume term), exact or, with `projected`, each term's PSD surrogate.
+    pub fn tet_hessian(
+        &self,
+        x: &[Vector3<f64>],
+        t: usize,
+        rotation: &Matrix3<f64>,
+        projected: bool,
+    ) -> [[Matrix3<f64>; 4]; 4] {
+        let mut blocks = self.shape.hessian(x, t, rotation, projected);
+        if let Some(volume) = &self.volume {
+            let extra = volume.hessian(x, t, projected);
+            for (row, extra_row) in blocks.iter_mut().zip(&extra) {
+                for (block, extra_block) in row.iter_mut().zip(extra_row) {
+                    *block += extra_block;
+                }
+            }
+        }
+        blocks
     }
 
     /// ∂E/∂x_v (N) with the rotations held as their `rest_forces`
@@ -141,6 +199,11 @@ impl ElasticEnergy {
         let mut g = -self.rest_force_sum(rest_forces, v);
         for &(e, sign) in self.adjacency.edges(v) {
             g += self.distance.gradient(x, e) * sign + self.shape_edge_term(x, e, sign);
+        }
+        if let Some(volume) = &self.volume {
+            for &(t, local) in self.adjacency.tets(v) {
+                g += volume.vertex_gradient(x, t, local);
+            }
         }
         g
     }
@@ -172,8 +235,9 @@ impl ElasticEnergy {
     }
 
     /// The block Gauss–Seidel step of vertex v, −B⁻¹ ∂E/∂x_v with B the positive definite
-    /// 3×3 block of [`DistanceConstraints::hessian_block`] (projected) and
-    /// [`ShapeMatchingConstraints::vertex_block`], and the gradient ∂E/∂x_v (N) it came from,
+    /// 3×3 block of [`DistanceConstraints::hessian_block`] (projected),
+    /// [`ShapeMatchingConstraints::vertex_block`] and [`VolumeConstraints::vertex_block`] (exact:
+    /// the volume is linear in each vertex), and the gradient ∂E/∂x_v (N) it came from,
     /// with the rotations held as their `rest_forces` ([`ElasticEnergy::rest_forces`]). The
     /// shape-matching part is summed over v's edges (see `shape_edge_weight`), as in
     /// [`ElasticEnergy::gradient`].
@@ -189,6 +253,12 @@ impl ElasticEnergy {
             let (edge_gradient, edge_block) = self.distance.gradient_and_block(x, e, true);
             g += edge_gradient * sign + self.shape_edge_term(x, e, sign);
             block += edge_block;
+        }
+        if let Some(volume) = &self.volume {
+            for &(t, local) in self.adjacency.tets(v) {
+                g += volume.vertex_gradient(x, t, local);
+                block += volume.vertex_block(x, t, local);
+            }
         }
         let regularised = |b: Matrix3<f64>| b + Matrix3::identity() * (1e-9 * b.trace() / 3.0);
         let cholesky = block
@@ -244,6 +314,7 @@ pub(crate) mod tests {
         let material = Material {
             distance_modulus: 3e3,
             shape_modulus: 7e3,
+            volume_modulus: 4e3,
         };
         let field: Vec<f64> = (0..mesh.tets().len())
             .map(|t| 1.0 + 0.3 * (t as f64 * 0.7).sin())

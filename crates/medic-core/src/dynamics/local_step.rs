@@ -104,11 +104,12 @@ impl Patch {
                 }
             }
         };
-        let shape = &problem.energy.shape;
+        let energy = problem.energy;
         for &t in &self.tets {
-            let blocks = shape.hessian(x, t, &rotations[t], projected);
-            for (i, &a) in shape.tets[t].iter().enumerate() {
-                for (j, &b) in shape.tets[t].iter().enumerate() {
+            let blocks = energy.tet_hessian(x, t, &rotations[t], projected);
+            let tet = &energy.shape.tets[t];
+            for (i, &a) in tet.iter().enumerate() {
+                for (j, &b) in tet.iter().enumerate() {
                     add(a, b, &blocks[i][j]);
                 }
             }
@@ -130,9 +131,7 @@ impl Patch {
         h
     }
 
-    /// Adds `sign` × the gradient (N) of the terms touching the patch at `x` to `gradient`
-    /// (the shape-matching term's ∂E_t/∂x_i = k_t C_{t,i}: R_t minimises E_t and Σ_i C_{t,i} =
-    /// 0).
+    /// Adds `sign` × the gradient (N) of the terms touching the patch at `x` to `gradient`.
     fn add_gradient(
         &self,
         problem: &NewtonProblem,
@@ -141,13 +140,10 @@ impl Patch {
         sign: f64,
         gradient: &mut [Vector3<f64>],
     ) {
-        let shape = &problem.energy.shape;
         for &t in &self.tets {
-            let scale = sign * shape.stiffness[t];
-            let values = shape.values(x, t, &rotations[t]);
-            for (c, &v) in values.iter().zip(&shape.tets[t]) {
-                gradient[v] += c * scale;
-            }
+            problem
+                .energy
+                .add_tet_gradient(x, t, &rotations[t], sign, gradient);
         }
         let distance = &problem.energy.distance;
         for &e in &self.edges {
@@ -176,7 +172,7 @@ impl Patch {
         let shape: f64 = self
             .tets
             .iter()
-            .map(|&t| problem.energy.shape.energy(x, t, &rotations[t]))
+            .map(|&t| problem.energy.tet_energy(x, t, &rotations[t]))
             .sum();
         let distance: f64 = self
             .edges

@@ -91,6 +91,9 @@ pub struct Simulator {
     last_jacobian_report: Option<LinearSolveReport>,
     last_jacobian: Option<JacobianMemo>,
     last_registration_report: Option<RegistrationReport>,
+    /// The Chamfer terms of the last registered solve's final outer iteration (its
+    /// correspondences), for [`Simulator::registered_jacobian`].
+    registration_terms: Option<Attachments>,
 }
 
 impl Simulator {
@@ -128,6 +131,7 @@ impl Simulator {
             last_jacobian_report: None,
             last_jacobian: None,
             last_registration_report: None,
+            registration_terms: None,
         })
     }
 
@@ -304,6 +308,7 @@ impl Simulator {
         let sample_stiffness =
             observation.weight * self.energy.characteristic_force() / self.mesh.mean_edge_length();
         let mut last = None;
+        let mut final_terms = None;
         let mut held = vec![None; observation.points.len()];
         for _ in 0..observation.max_outer_iterations {
             let Some(index) = &index else { break };
@@ -325,12 +330,14 @@ impl Simulator {
             self.linear.registered.refactor_next();
             let (report, [before, after]) = self.newton(&mut x, Some(&terms))?;
             last = Some(report);
+            final_terms = Some(terms);
             registration.total_energy.extend([before, after]);
             registration.outer_iterations += 1;
             if before - after <= OUTER_TOLERANCE * before.abs() {
                 break;
             }
         }
+        self.registration_terms = final_terms;
         let report = match last {
             Some(report) => report,
             None => {
@@ -341,6 +348,31 @@ impl Simulator {
         self.last_registration_report = Some(registration);
         self.finish(report)?;
         Ok(x)
+    }
+
+    /// f(x_prev, p) with the Chamfer terms of the last registered solve, its correspondences
+    /// held (one Newton solve, no re-pairing): the map whose derivative
+    /// [`Simulator::registered_jacobian`] is.
+    ///
+    /// # Errors
+    /// [`SolverError::InvalidInput`] for a malformed state or position, or no registered
+    /// solve before; [`SolverError::NotConverged`] at the cap when `strict`.
+    pub fn solve_held(
+        &mut self,
+        x_prev: &[Vector3<f64>],
+        p: &Vector3<f64>,
+    ) -> Result<Vec<Vector3<f64>>, SolverError> {
+        let Some(terms) = self.registration_terms.take() else {
+            return Err(no_registered_solve());
+        };
+        let result = on_worker(|| {
+            let mut x = self.start(x_prev, p)?;
+            let (report, _) = self.newton(&mut x, Some(&terms))?;
+            self.finish(report)?;
+            Ok(x)
+        });
+        self.registration_terms = Some(terms);
+        result
     }
 
     /// What the last [`Simulator::solve_observed`] did.
@@ -446,7 +478,26 @@ impl Simulator {
         p: &Vector3<f64>,
         curvature: Curvature,
     ) -> Result<Vec<Matrix3<f64>>, SolverError> {
-        on_worker(|| self.jacobian_on_worker(x, p, curvature))
+        on_worker(|| self.jacobian_on_worker(x, p, curvature, false))
+    }
+
+    /// dx/dp of the last registered solve ([`Simulator::solve_observed`]) at its result `x`:
+    /// the derivative of the registered problem — elastic energy plus the Chamfer terms of its
+    /// final outer iteration, correspondences held — by implicit differentiation with the exact
+    /// Hessian of both (docs/decisions.md). At the registered minimum that Hessian is positive
+    /// definite, unlike the elastic one alone, which the registration holds away from its own
+    /// equilibrium.
+    ///
+    /// # Errors
+    /// [`SolverError::InvalidInput`] for a malformed state, nothing coupled, or no registered
+    /// solve before; [`SolverError::NotPositiveDefinite`] when the Hessian is not positive
+    /// definite (`x` is not that solve's minimum).
+    pub fn registered_jacobian(
+        &mut self,
+        x: &[Vector3<f64>],
+        p: &Vector3<f64>,
+    ) -> Result<Vec<Matrix3<f64>>, SolverError> {
+        on_worker(|| self.jacobian_on_worker(x, p, Curvature::Exact, true))
     }
 
     fn jacobian_on_worker(
@@ -454,22 +505,31 @@ impl Simulator {
         x: &[Vector3<f64>],
         p: &Vector3<f64>,
         curvature: Curvature,
+        registered: bool,
     ) -> Result<Vec<Matrix3<f64>>, SolverError> {
         if self.boundary.coupled().is_empty() {
             return Err(SolverError::InvalidInput(
                 "nothing is coupled: call couple() before jacobian()".into(),
             ));
         }
+        let terms = match (registered, &self.registration_terms) {
+            (false, _) => None,
+            (true, Some(terms)) => Some(terms),
+            (true, None) => return Err(no_registered_solve()),
+        };
         let x = self.constrained(x, p)?;
-        let matrix = self.assemble(&x, curvature);
+        let matrix = self.assemble(&x, curvature, terms);
         let mut columns = jacobian_rhs(&matrix);
         let guess = self
             .last_jacobian
             .as_ref()
             .map(|memo| memo.columns.as_slice());
-        let solver = match curvature {
-            Curvature::Exact => &mut self.linear.forward,
-            Curvature::Projected => &mut self.linear.projected_jacobian,
+        // Each kind of matrix reuses the factor of its own kind: the registered Newton's last
+        // one was made at almost exactly the registered J_d's matrix.
+        let solver = match (registered, curvature) {
+            (true, _) => &mut self.linear.registered,
+            (false, Curvature::Exact) => &mut self.linear.forward,
+            (false, Curvature::Projected) => &mut self.linear.projected_jacobian,
         };
         let report = solver.solve(
             &self.pattern,
@@ -505,15 +565,22 @@ impl Simulator {
         curvature: Curvature,
     ) -> Result<(&HessianPattern, HessianMatrix), SolverError> {
         let x = self.constrained(x, p)?;
-        Ok((&self.pattern, self.assemble(&x, curvature)))
+        Ok((&self.pattern, self.assemble(&x, curvature, None)))
     }
 
-    /// The Hessian at `x` (conditions already imposed) with the current coupling prescribed.
-    fn assemble(&self, x: &[Vector3<f64>], curvature: Curvature) -> HessianMatrix {
+    /// The Hessian at `x` (conditions already imposed), with the extra `terms` if any, with
+    /// the current coupling prescribed.
+    fn assemble(
+        &self,
+        x: &[Vector3<f64>],
+        curvature: Curvature,
+        terms: Option<&Attachments>,
+    ) -> HessianMatrix {
         let rotations = self.rotations_at(x);
-        HessianMatrix::assemble(
+        HessianMatrix::assemble_with(
             &self.pattern,
             &self.energy,
+            terms,
             x,
             &rotations,
             &self.boundary.coupled_mask(),
@@ -702,4 +769,10 @@ fn finite_at_state<T>(value: T, finite: bool, what: &str) -> Result<T, SolverErr
             "the {what} is not finite at this state: its coordinates are too large"
         )))
     }
+}
+
+fn no_registered_solve() -> SolverError {
+    SolverError::InvalidInput(
+        "no registered solve before: call solve() with an observation first".into(),
+    )
 }

@@ -21,11 +21,30 @@ pub fn box_scene() -> (Arc<TetMesh>, Vec<usize>) {
 /// Both forward solvers, for tests that must hold for each.
 pub const METHODS: [Method; 2] = [Method::Xpbd, Method::Newton];
 
-pub fn simulator(mesh: &Arc<TetMesh>, fixed: &[usize], method: Method) -> Simulator {
-    let material = Material {
+/// The paper's material (distance and shape matching), and the same with volume terms.
+pub const MATERIALS: [Material; 2] = [
+    Material {
         distance_modulus: 4e3,
         shape_modulus: 6e3,
-    };
+        volume_modulus: 0.0,
+    },
+    Material {
+        distance_modulus: 4e3,
+        shape_modulus: 6e3,
+        volume_modulus: 2e4,
+    },
+];
+
+pub fn simulator(mesh: &Arc<TetMesh>, fixed: &[usize], method: Method) -> Simulator {
+    simulator_of(mesh, fixed, method, MATERIALS[0])
+}
+
+pub fn simulator_of(
+    mesh: &Arc<TetMesh>,
+    fixed: &[usize],
+    method: Method,
+    material: Material,
+) -> Simulator {
     Simulator::new(
         mesh.clone(),
         fixed,

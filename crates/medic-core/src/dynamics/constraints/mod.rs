@@ -4,7 +4,9 @@
 mod attachment;
 mod distance;
 mod shape_matching;
+mod volume;
 
 pub use attachment::{Attachment, Attachments, Disc};
 pub use distance::DistanceConstraints;
 pub use shape_matching::ShapeMatchingConstraints;
+pub use volume::VolumeConstraints;
