@@ -1,4 +1,4 @@
-"""Assistance position selection over every candidate face (issue 6's benchmark): APS from one
+"""Assistance position selection over every candidate face: APS from one
 factorization and one selected inversion of H0 (the factorization and the inversion timed
 apart), next to the naive method — a fresh factorization per candidate: couple the face, call
 Simulator.jacobian, compose with the average rows — timed on a seeded random sample of the

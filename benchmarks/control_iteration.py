@@ -1,4 +1,4 @@
-"""The control iteration's cost per stage (DESIGN.md §4 budget; issue 9): mean / max (ms) of
+"""The control iteration's cost per stage (DESIGN.md §4 budget): mean / max (ms) of
 visibility, registered solve, J_d, and J_O + control over a 40-step push in the simulated P1
 world, on the default model phantom and on the reconstructed model (medic.bench's push), for
 each of medic.bench's world seeds and their mean; with the Newton iterations per registered

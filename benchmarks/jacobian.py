@@ -1,7 +1,7 @@
-"""Factorization, J_d and the converged control step on the groove phantom (issue 3's
-benchmark): our sparse Cholesky next to CHOLMOD's on the same matrix, J_d and the forward
-solve amortized over a 40-step push with factorization reuse, and the finite-difference
-Jacobian (6 Newton solves, each with a fresh factorization) as the peer of J_d.
+"""Factorization, J_d and the converged control step on the groove phantom: our sparse
+Cholesky next to CHOLMOD's on the same matrix, J_d and the forward solve amortized over a
+40-step push with factorization reuse, and the finite-difference Jacobian (6 Newton solves,
+each with a fresh factorization) as the peer of J_d.
 
     python benchmarks/jacobian.py [--json FILE]
 

@@ -1,4 +1,4 @@
-"""Registered solves on the default model (issue 7's registration benchmark).
+"""Registered solves on the default model.
 
 The truth (the same 5 mm groove phantom) is dragged by a coupled face on its flat top around a
 2.5 mm circle in 40 steps of 0.8 mm; after each step its surface is sampled through every 4th

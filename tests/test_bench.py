@@ -1,4 +1,4 @@
-"""medic bench (issue 11): the rows, the growth-exponent fit, the quick run end to end through
+"""medic bench: the rows, the growth-exponent fit, the quick run end to end through
 the CLI, and that the built-in peers do the same work as the paths they are timed against."""
 
 import json

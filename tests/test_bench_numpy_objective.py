@@ -1,4 +1,4 @@
-"""medic.bench.numpy_objective: the pure-NumPy peer of the exposure objective (issue 11) does the
+"""medic.bench.numpy_objective: the pure-NumPy peer of the exposure objective does the
 same work as ours (DESIGN.md §4 "Observation O(x)"): the same values, validity, error and J_O on
 the groove phantom at rest and pushed, the same masks where rings miss, shear is masked or the
 target collapses, and its J_O matches central differences of its own O."""

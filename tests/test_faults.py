@@ -1,4 +1,4 @@
-"""Faults injected into the simulated world mid-run (issue 12; DESIGN.md §6): for each, no
+"""Faults injected into the simulated world mid-run (DESIGN.md §6): for each, no
 command reaches the arm while the data is bad, the event is recorded, and the loop recovers when
 the data returns or ends with a clear status — never a traceback out of ``Assistant.step``."""
 

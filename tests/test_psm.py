@@ -1,4 +1,4 @@
-"""CommandStream and DvrkPSM against a fake crtk client (issue 8, "Must show").
+"""CommandStream and DvrkPSM against a fake crtk client.
 
 The fake has the dVRK Python client's method names and return shapes: ``measured_cp()`` and
 ``setpoint_cp()`` return ``(frame, timestamp)`` and raise ``TimeoutError`` when stale,

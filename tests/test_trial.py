@@ -6,8 +6,8 @@ from medic.demo import builtin_scene
 
 
 def test_a_failed_regrasp_ends_the_trial_with_an_event(monkeypatch):
-    # A regrasp whose APS meets an indefinite H0 (P1 medic-regrasp seed 8 in session 12's
-    # experiment) raised out of the trial. Here the stall and the failure are forced.
+    # A regrasp whose APS meets an indefinite H0 (seen on P1, medic-regrasp, seed 8) once
+    # raised out of the trial. Here the stall and the failure are forced.
     attempts = []
 
     def failing_regrasp(assistant):

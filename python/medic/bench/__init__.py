@@ -1,4 +1,4 @@
-"""`medic bench`: every hot path timed next to its peer in one run (issue 11; DESIGN.md §4).
+"""`medic bench`: every hot path timed next to its peer in one run (DESIGN.md §4).
 
 :func:`run_bench` times the stages of :mod:`medic.bench.stages` on the default model phantom,
 the control iteration in the simulated P1 world, and the scaling series of blocks of about 1k,

@@ -19,7 +19,7 @@ STAGES = ("visibility", "registration", "jacobian", "objective", "control")
 STEPS = 40
 MODELS = ("default model phantom", "reconstructed P1 model")
 SEEDS = (0, 1, 2, 3)
-"""The world seeds of the pushes (per-seed means differed by up to 1.5× in session 13)."""
+"""The world seeds of the pushes (per-seed means differ by up to 1.5×)."""
 
 
 def in_contact(

@@ -1,4 +1,4 @@
-"""A pure-NumPy peer of the exposure objective's per-call work, for `medic bench` (issue 11).
+"""A pure-NumPy peer of the exposure objective's per-call work, for `medic bench`.
 
 It mirrors ``medic_core::exposure`` (``observation.rs``, ``jacobian.rs``; DESIGN.md §4
 "Dissection target", "Feature points", "Observation O(x)"; paper §IV-A, Eq. 2, 4–10) for the

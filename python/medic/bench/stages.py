@@ -1,5 +1,5 @@
 """Each hot path of the loop timed on a :class:`~medic.bench.case.Case`, next to its peer in the
-same run (issue 11; DESIGN.md §4 budget). Every function returns :class:`~medic.bench.table.Row`
+same run (DESIGN.md §4 budget). Every function returns :class:`~medic.bench.table.Row`
 s; ``quick`` skips the slow peers (Newton's XPBD, CHOLMOD) and shortens the samples."""
 
 from __future__ import annotations

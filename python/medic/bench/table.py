@@ -1,4 +1,4 @@
-"""The rows of ``medic bench`` (issue 11): one per stage, case and peer, our median time next to
+"""The rows of ``medic bench``: one per stage, case and peer, our median time next to
 the peer's in the same run, the table that prints them, and the growth exponent of a scaling
 series."""
 

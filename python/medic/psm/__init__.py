@@ -1,4 +1,4 @@
-"""The PSM command stream (DESIGN.md §5, issue 8): crtk-style arm interface, simulated arm,
+"""The PSM command stream (DESIGN.md §5): crtk-style arm interface, simulated arm,
 dVRK adapter, safety limits, recording and replay.
 
 Poses are 4×4 numpy arrays in metres named by their frames (``base_from_tip``,
