@@ -9,13 +9,21 @@ import pytest
 
 import medic
 from medic.cli import main
-from medic.experiment import TrialSpec, parse_sweep, run_experiment, summarise, trial_specs
+from medic.experiment import (
+    REPORTING_SEEDS,
+    TrialSpec,
+    parse_seeds,
+    parse_sweep,
+    run_experiment,
+    summarise,
+    trial_specs,
+)
 
 SHORT = ("steps", [2])  # two control steps per trial: the machinery, not the physics
 
 
 def test_trial_specs_pair_rows_on_seeds_and_sweep():
-    specs = trial_specs("servo", 3, ("alpha", [0.1, 1.0]))
+    specs = trial_specs("servo", range(3), ("alpha", [0.1, 1.0]))
     assert len(specs) == 2 * 9 * 3
     assert {s.seed for s in specs} == {0, 1, 2}
     assert specs[0].row == "P1 medic alpha=0.1"
@@ -24,7 +32,16 @@ def test_trial_specs_pair_rows_on_seeds_and_sweep():
         with pytest.raises(medic.ParameterError):
             parse_sweep(bad)
     with pytest.raises(medic.ParameterError):
-        trial_specs("nope", 3)
+        trial_specs("nope", range(3))
+    with pytest.raises(medic.ParameterError, match=">= 2 seeds"):
+        trial_specs("aps", range(1000, 1001))
+
+
+def test_seeds_parse_as_half_open_ranges_and_default_to_the_reporting_seeds():
+    assert parse_seeds("1000:1010") == range(1000, 1010) == REPORTING_SEEDS
+    for bad in ["1000", "10:5", "-1:3", "a:b", "5:5"]:
+        with pytest.raises(medic.ParameterError, match="--seeds"):
+            parse_seeds(bad)
 
 
 def test_summary_statistics_match_a_hand_computation():
@@ -60,10 +77,10 @@ def test_summary_statistics_match_a_hand_computation():
 
 
 def test_table_json_is_identical_across_workers_ray_and_resumption(tmp_path, capsys):
-    one = run_experiment("aps", 2, tmp_path / "one", workers=1, sweep=SHORT, progress=False)
-    two = run_experiment("aps", 2, tmp_path / "two", workers=2, sweep=SHORT, progress=False)
+    one = run_experiment("aps", range(2), tmp_path / "one", workers=1, sweep=SHORT, progress=False)
+    two = run_experiment("aps", range(2), tmp_path / "two", workers=2, sweep=SHORT, progress=False)
     ray = run_experiment(
-        "aps", 2, tmp_path / "ray", ray_address="local", sweep=SHORT, progress=False
+        "aps", range(2), tmp_path / "ray", ray_address="local", sweep=SHORT, progress=False
     )
     files = [(tmp_path / d / "table.json").read_bytes() for d in ("one", "two", "ray")]
     assert files[0] == files[1] == files[2]
@@ -72,7 +89,10 @@ def test_table_json_is_identical_across_workers_ray_and_resumption(tmp_path, cap
     # Resume: a deleted trial is rerun, the others are read back; the table is unchanged.
     trials = sorted((tmp_path / "one" / "trials").iterdir())
     trials[0].unlink()
-    assert run_experiment("aps", 2, tmp_path / "one", workers=1, sweep=SHORT, progress=False) == one
+    assert (
+        run_experiment("aps", range(2), tmp_path / "one", workers=1, sweep=SHORT, progress=False)
+        == one
+    )
     for name in ["table.md", "rho.png"]:
         assert (tmp_path / "one" / name).stat().st_size > 0
     assert "| medic steps=2 | P1 | 2 |" in capsys.readouterr().out
@@ -80,7 +100,9 @@ def test_table_json_is_identical_across_workers_ray_and_resumption(tmp_path, cap
 
 def test_a_crashed_trial_is_reported_not_dropped(tmp_path):
     # A sweep value the scene refuses makes every trial of the row crash with its error.
-    summary = run_experiment("aps", 2, tmp_path, workers=1, sweep=("kp", [-1.0]), progress=False)
+    summary = run_experiment(
+        "aps", range(2), tmp_path, workers=1, sweep=("kp", [-1.0]), progress=False
+    )
     for row in summary["rows"]:
         assert row["n"] == 0 and len(row["crashed"]) == 2
         assert "SceneError" in row["crashed"][0]["error"]
@@ -95,8 +117,8 @@ def test_cli_runs_an_experiment(tmp_path, capsys):
                 "experiment",
                 "--table",
                 "aps",
-                "--trials",
-                "2",
+                "--seeds",
+                "1000:1002",
                 "--out",
                 str(tmp_path),
                 "--workers",

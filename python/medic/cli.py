@@ -29,7 +29,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     session.add_argument("--seed", type=int, default=0, help="the world's seed")
     experiment = commands.add_parser("experiment", help="the paper's Table I (aps) or II (servo)")
     experiment.add_argument("--table", choices=["aps", "servo"], required=True)
-    experiment.add_argument("--trials", type=int, default=10, help="seeds per row")
+    experiment.add_argument(
+        "--seeds",
+        default="1000:1010",
+        help="the worlds' seeds, first:end (default: the reporting seeds; tune below 1000)",
+    )
     experiment.add_argument("--out", type=Path, required=True, help="output folder (resumable)")
     experiment.add_argument("--workers", type=int, default=None, help="processes (default: cores)")
     experiment.add_argument(
@@ -82,11 +86,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"request {result['request']} (cut {result['cut_tets']} tets after it)")
             print(summary(result))
     elif args.command == "experiment":
-        from medic.experiment import parse_sweep, run_experiment
+        from medic.experiment import parse_seeds, parse_sweep, run_experiment
 
         run_experiment(
             args.table,
-            args.trials,
+            parse_seeds(args.seeds),
             args.out,
             workers=args.workers,
             ray_address=args.ray,

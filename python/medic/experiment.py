@@ -2,9 +2,11 @@
 
 Table ``aps`` (Table I): P1, the full method with and without APS. Table ``servo`` (Table II):
 P1, P2, P3, the full method, the open-loop hinge and ``medic-regrasp`` (beyond the paper: on a
-stall, release and re-run APS). Trial i of every row runs the world of seed i (its truth
-material, image noise and camera jitter), so rows are paired on seeds. A ``--sweep
-key=v1,v2`` multiplies the rows by the values of a ``[params]`` key.
+stall, release and re-run APS). Every row runs the worlds of the same seeds (their truth
+material, image noise and camera jitter), so rows are paired on seeds: by default
+:data:`REPORTING_SEEDS`, the seeds tables are reported on; design choices are tuned on seeds
+below 1000 (docs/decisions.md). A ``--sweep key=v1,v2`` multiplies the rows by the values of a
+``[params]`` key.
 
 Trials run in a process pool (``workers``) or as Ray tasks (``ray_address``); a trial's result
 depends only on its scene and seed. Each result is written to ``DIR/trials/`` as it arrives, so an
@@ -27,7 +29,19 @@ import numpy as np
 
 from medic._core import ParameterError
 
-__all__ = ["TABLES", "TrialSpec", "parse_sweep", "run_experiment", "run_spec", "summarise"]
+__all__ = [
+    "REPORTING_SEEDS",
+    "TABLES",
+    "TrialSpec",
+    "parse_seeds",
+    "parse_sweep",
+    "run_experiment",
+    "run_spec",
+    "summarise",
+]
+
+REPORTING_SEEDS = range(1000, 1010)
+"""The seeds of every reported table: nothing is tuned on seeds from 1000 up."""
 
 TABLES: dict[str, list[tuple[str, str]]] = {
     "aps": [("p1", "medic"), ("p1", "no-aps")],
@@ -79,6 +93,22 @@ class TrialSpec:
         return f"{self.row.replace(' ', '_').replace('=', '-')}_seed{self.seed}"
 
 
+def parse_seeds(text: str) -> range:
+    """``"1000:1010"`` → seeds 1000 … 1009 (the end excluded, as in Python ranges).
+
+    Raises:
+        ParameterError: not ``first:end`` with 0 ≤ first < end.
+    """
+    first, colon, end = text.partition(":")
+    try:
+        seeds = range(int(first), int(end))
+    except ValueError:
+        raise ParameterError(f"--seeds {text!r}: expected first:end, e.g. 1000:1010") from None
+    if not colon or seeds.start < 0 or len(seeds) == 0:
+        raise ParameterError(f"--seeds {text!r}: expected first:end with 0 <= first < end")
+    return seeds
+
+
 def parse_sweep(text: str | None) -> tuple[str, list[float]] | None:
     """``"alpha=0.01,0.1,1"`` → ``("alpha", [0.01, 0.1, 1])`` (a ``[params]`` key; values
     written as integers stay integers, for integer keys such as ``steps``).
@@ -106,17 +136,17 @@ def _number(text: str) -> float:
 
 
 def trial_specs(
-    table: str, trials: int, sweep: tuple[str, list[float]] | None = None
+    table: str, seeds: Sequence[int], sweep: tuple[str, list[float]] | None = None
 ) -> list[TrialSpec]:
-    """Every trial of ``table`` with seeds 0 … trials − 1, rows × sweep values.
+    """Every trial of ``table`` on ``seeds``, rows × sweep values.
 
     Raises:
-        ParameterError: an unknown table or fewer than 2 trials.
+        ParameterError: an unknown table or fewer than 2 seeds.
     """
     if table not in TABLES:
         raise ParameterError(f"unknown table {table!r}; choose from {sorted(TABLES)}")
-    if trials < 2:
-        raise ParameterError(f"trials must be >= 2 (paired intervals), got {trials}")
+    if len(seeds) < 2:
+        raise ParameterError(f"an experiment needs >= 2 seeds (paired intervals), got {len(seeds)}")
     settings: list[tuple[tuple[str, float], ...]] = [()]
     if sweep is not None:
         settings = [((sweep[0], v),) for v in sweep[1]]
@@ -124,7 +154,7 @@ def trial_specs(
         TrialSpec(phantom, method, seed, overrides)
         for overrides in settings
         for phantom, method in TABLES[table]
-        for seed in range(trials)
+        for seed in seeds
     ]
 
 
@@ -173,7 +203,7 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
 
 def run_experiment(
     table: str,
-    trials: int,
+    seeds: Sequence[int],
     out: Path,
     *,
     workers: int | None = None,
@@ -186,7 +216,7 @@ def run_experiment(
     out = Path(out)
     done_dir = out / "trials"
     done_dir.mkdir(parents=True, exist_ok=True)
-    specs = trial_specs(table, trials, sweep)
+    specs = trial_specs(table, seeds, sweep)
     results = {
         s.slug: json.loads(p.read_text())
         for s in specs
