@@ -59,8 +59,8 @@ lock: | $(UV)
 lint: develop
 	cargo clippy --workspace --all-targets --release --locked -- -D warnings
 	cargo fmt --all --check
-	$(BIN)/ruff check python tests benchmarks examples
-	$(BIN)/ruff format --check python tests benchmarks examples
+	$(BIN)/ruff check python tests benchmarks examples scenes
+	$(BIN)/ruff format --check python tests benchmarks examples scenes
 	$(BIN)/python -m mypy.stubtest medic._core
 
 # Benchmarks print the README's performance tables. The bench lock adds the peers (CHOLMOD

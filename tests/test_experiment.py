@@ -15,7 +15,9 @@ from medic.experiment import (
     parse_seeds,
     parse_sweep,
     run_experiment,
+    run_spec,
     summarise,
+    trial_scene,
     trial_specs,
 )
 
@@ -131,3 +133,25 @@ def test_cli_runs_an_experiment(tmp_path, capsys):
         == 0
     )
     assert "Success" in capsys.readouterr().out
+
+
+def test_the_family_table_runs_every_member_with_the_baselines_on_fewer_seeds():
+    specs = trial_specs("family", range(1000, 1010))
+    members = {s.phantom for s in specs}
+    assert len(members) == 23 and "angle-40" in members and "lobes-60" in members
+    for member in members:
+        seeds = {
+            m: [s.seed for s in specs if s.phantom == member and s.method == m]
+            for m in ("medic", "no-aps", "hinge")
+        }
+        assert seeds["medic"] == list(range(1000, 1010))
+        assert seeds["no-aps"] == seeds["hinge"] == list(range(1000, 1005))
+    assert trial_scene("lobes-60").phantom.kind == "file"
+    assert trial_scene("p2").phantom.angle_deg == 65.0
+
+
+@pytest.mark.parametrize("member", ["lobes-60", "walls-30-10"])
+def test_a_family_trial_on_a_mesh_file_runs_through(member):
+    result = run_spec(TrialSpec(member, "medic", 1000, (("steps", 2),)))
+    assert not result["crashed"], result.get("error")
+    assert result["valid"] and result["steps"] == 2

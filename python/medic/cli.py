@@ -27,8 +27,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     session.add_argument("--requests", type=int, default=3, help="how many requests (K)")
     session.add_argument("--out", type=Path, default=Path("out/session"), help="output folder")
     session.add_argument("--seed", type=int, default=0, help="the world's seed")
-    experiment = commands.add_parser("experiment", help="the paper's Table I (aps) or II (servo)")
-    experiment.add_argument("--table", choices=["aps", "servo"], required=True)
+    experiment = commands.add_parser(
+        "experiment", help="the paper's Table I (aps) or II (servo), or the phantom family's"
+    )
+    experiment.add_argument("--table", choices=["aps", "servo", "family"], required=True)
     experiment.add_argument(
         "--seeds",
         default="1000:1010",

@@ -2,7 +2,9 @@
 
 Table ``aps`` (Table I): P1, the full method with and without APS. Table ``servo`` (Table II):
 P1, P2, P3, the full method, the open-loop hinge and ``medic-regrasp`` (beyond the paper: on a
-stall, release and re-run APS). Every row runs the worlds of the same seeds (their truth
+stall, release and re-run APS). Table ``family``: every member of the phantom family
+(``scenes/family/``), the full method, ``no-aps`` and the hinge (the baselines on the first
+:data:`FAMILY_BASELINE_SEEDS` seeds). Every row runs the worlds of the same seeds (their truth
 material, image noise and camera jitter), so rows are paired on seeds: by default
 :data:`REPORTING_SEEDS`, the seeds tables are reported on; design choices are tuned on seeds
 below 1000 (docs/decisions.md). A ``--sweep key=v1,v2`` multiplies the rows by the values of a
@@ -30,22 +32,34 @@ import numpy as np
 from medic._core import ParameterError
 
 __all__ = [
+    "FAMILY",
     "REPORTING_SEEDS",
     "TABLES",
     "TrialSpec",
+    "family_members",
     "parse_seeds",
     "parse_sweep",
     "run_experiment",
     "run_spec",
     "summarise",
+    "trial_scene",
+    "trial_specs",
 ]
 
 REPORTING_SEEDS = range(1000, 1010)
 """The seeds of every reported table: nothing is tuned on seeds from 1000 up."""
 
+FAMILY = Path(__file__).parents[2] / "scenes" / "family"
+"""The phantom family's scene files (DESIGN.md §8; in a checkout of the repository, written
+by ``scenes/make_family.py``)."""
+FAMILY_METHODS = ("medic", "no-aps", "hinge")
+FAMILY_BASELINE_SEEDS = 5
+"""The baselines of the family table run on the first this many seeds, the full method on all."""
+
 TABLES: dict[str, list[tuple[str, str]]] = {
     "aps": [("p1", "medic"), ("p1", "no-aps")],
     "servo": [(p, m) for p in ("p1", "p2", "p3") for m in ("medic", "hinge", "medic-regrasp")],
+    "family": [],  # every member of FAMILY × FAMILY_METHODS, listed when the table runs
 }
 """Rows (phantom, method) of each table; the first method of a phantom is the reference of
 the paired differences."""
@@ -150,25 +164,56 @@ def trial_specs(
     settings: list[tuple[tuple[str, float], ...]] = [()]
     if sweep is not None:
         settings = [((sweep[0], v),) for v in sweep[1]]
+    if table != "family":
+        rows = [(phantom, method, seeds) for phantom, method in TABLES[table]]
+    else:
+        baseline_seeds = seeds[:FAMILY_BASELINE_SEEDS]
+        rows = [
+            (member, method, seeds if method == FAMILY_METHODS[0] else baseline_seeds)
+            for member in family_members()
+            for method in FAMILY_METHODS
+        ]
     return [
         TrialSpec(phantom, method, seed, overrides)
         for overrides in settings
-        for phantom, method in TABLES[table]
-        for seed in seeds
+        for phantom, method, row_seeds in rows
+        for seed in row_seeds
     ]
+
+
+def family_members() -> list[str]:
+    """The names of the family's scenes (``FAMILY/<name>.toml``), sorted.
+
+    Raises:
+        ParameterError: no family there (an installed package, not a checkout).
+    """
+    members = sorted(path.stem for path in FAMILY.glob("*.toml"))
+    if not members:
+        raise ParameterError(
+            f"no phantom family in {FAMILY}: the family table runs in a checkout of the "
+            "repository (python scenes/make_family.py writes it)"
+        )
+    return members
+
+
+def trial_scene(phantom: str) -> Any:
+    """The scene of a row's phantom: a built-in one ("p1", "p2", "p3") or a family member."""
+    from medic.demo import GROOVE_ANGLES_DEG, builtin_scene
+    from medic.scene import load_scene
+
+    if phantom in GROOVE_ANGLES_DEG:
+        return builtin_scene(phantom)
+    return load_scene(FAMILY / f"{phantom}.toml")
 
 
 def run_spec(spec: TrialSpec) -> dict[str, Any]:
     """Runs one trial; a crash is returned as a result with its error (never raised)."""
-    from medic.demo import builtin_scene
     from medic.trial import run_trial
 
     base = {"row": spec.row, "seed": spec.seed, **asdict(spec)}
     try:
         overrides = {f"params.{k}": v for k, v in spec.overrides}
-        scene = builtin_scene(spec.phantom).with_overrides(
-            {"method.name": spec.method, **overrides}
-        )
+        scene = trial_scene(spec.phantom).with_overrides({"method.name": spec.method, **overrides})
         result = run_trial(scene, seed=spec.seed)
     except Exception as error:  # noqa: BLE001 — a crashed trial is a result, not an abort
         return {
