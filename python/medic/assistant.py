@@ -631,7 +631,7 @@ class Assistant:
         record.error_rms = control.error_rms
         record.status = control.status
         if control.status == "running":
-            dp = self._inside_friction_cone(p_model, control.dp, record)
+            dp = self.inside_friction_cone(control.dp, record)
             with _timed(timings, "command"):
                 self.stream.step(dp)
             record.dp = dp.tolist()
@@ -650,16 +650,17 @@ class Assistant:
             return True
         return False
 
-    def _inside_friction_cone(
-        self, p_model: np.ndarray, dp: np.ndarray, record: StepRecord
-    ) -> np.ndarray:
-        """Δp with extra press along the contact normal where the displacement since contact
-        would leave the cone |tangential| ≤ friction_cone · press (beyond the paper: a pushed,
-        not grasped, contact slips outside its friction cone); then clamped to max_step."""
+    def inside_friction_cone(self, dp: ArrayLike, record: StepRecord | None = None) -> np.ndarray:
+        """Δp (3,) m with extra press along the contact normal where the displacement since
+        contact would leave the cone |tangential| ≤ friction_cone · press (beyond the paper: a
+        pushed, not grasped, contact slips outside its friction cone), then clamped to
+        max_step; the press is noted in ``record``'s fallbacks. Open-loop baselines take it too:
+        it keeps the contact, it is not visual feedback."""
+        dp = np.asarray(dp, dtype=np.float64)
         mu = self.params.friction_cone
         if mu is None:
             return dp
-        d = p_model + dp - self.p0
+        d = self.model_position() + dp - self.p0
         press = -(d @ self.contact_normal)
         tangential = np.linalg.norm(d + press * self.contact_normal)
         if tangential <= mu * press:
@@ -669,7 +670,10 @@ class Assistant:
         norm = np.linalg.norm(adjusted)
         if norm > self.params.max_step:
             adjusted *= self.params.max_step * (1 - 1e-12) / norm
-        record.fallbacks.append(f"pressed {extra * 1e3:.2f} mm more to stay in the friction cone")
+        if record is not None:
+            record.fallbacks.append(
+                f"pressed {extra * 1e3:.2f} mm more to stay in the friction cone"
+            )
         return adjusted
 
     def _contact_loads(self, x: np.ndarray, p_model: np.ndarray) -> tuple[float, float]:

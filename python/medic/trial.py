@@ -121,7 +121,7 @@ def assist(
     if method == "hinge":
         plan = _hinge_plan(assistant, params)
         for k in range(1, params.steps + 1):
-            stream.step(plan.displacement(k))
+            stream.step(assistant.inside_friction_cone(plan.displacement(k)))
             left, right = world.frame()
         assistant.status = "out of steps"
     else:
