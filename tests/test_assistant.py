@@ -3,6 +3,7 @@ the approach, control steps through the command stream only, and held steps on b
 
 import numpy as np
 import pytest
+import trimesh
 
 import medic
 from medic.demo import builtin_scene
@@ -45,13 +46,39 @@ def requested(steps=4):
 def test_request_locates_the_target_and_selects_a_visible_face():
     world, arm, assistant, selection, q, _ = requested()
     located = assistant.dissection.points(assistant.x0)
-    # As the README states: the ends located from the two pixels lie 1.0 and 1.3 mm from the
-    # true ones (stereo rounds the crease), and the wedges measured about them are 49–61°
-    # (mean 53.1°) on the 45° groove; asserted with margins of 0.5 mm and 2°.
-    assert np.linalg.norm(located - q, axis=1).max() <= 1.3e-3 + 0.5e-3
+    # The ends, where the pixels' rays meet the reconstructed model, lie 0.2 and 0.4 mm from the
+    # true ones, and the wedges measured about them are 46–50° (mean 47.2°) on the 45° groove
+    # (the model rounds the crease); asserted against the truth with margins of 0.2 mm and 1°.
+    assert np.linalg.norm(located - q, axis=1).max() <= 0.4e-3 + 0.2e-3
     assert assistant.visible[selection.face]
-    assert abs(np.nanmean(np.asarray(assistant.initial_wedge_deg, dtype=float)) - 53.1) <= 2.0
+    assert abs(np.nanmean(np.asarray(assistant.initial_wedge_deg, dtype=float)) - 45.0) <= 3.2
     assert arm.servo_calls == 0  # perception and APS do not move the arm
+
+
+def test_aps_keeps_the_assistance_face_off_the_ring_the_objective_measures():
+    world, arm, assistant, selection, q, _ = requested()
+    params = assistant.params
+    assert params.l_min is None and params.aps_l_min == max(params.radii) == 0.009
+    assert medic.AssistantParams(l_min=0.005).aps_l_min == 0.005
+    a, b = assistant.dissection.points(assistant.x0)
+    centroid = assistant.assist_point_model
+    t = np.clip((centroid - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+    assert np.linalg.norm(centroid - (a + t * (b - a))) >= params.aps_l_min
+
+
+def test_the_target_ends_are_where_the_pixels_rays_meet_the_model():
+    world, arm, assistant, selection, q, _ = requested()
+    located = assistant.dissection.points(assistant.x0)
+    pixels = world.left_camera.project(q)
+    # On the model's surface (trimesh's closest point, not the project's ray caster) ...
+    surface = trimesh.Trimesh(assistant.x0, assistant.simulator.mesh.surface_faces, process=False)
+    _, distance, _ = trimesh.proximity.closest_point(surface, located)
+    assert distance.max() <= 1e-9
+    # ... and seen at the pixels drawn (the simulated endoscope has no lens distortion).
+    assert np.abs(assistant.camera.project(located) - pixels).max() <= 1e-6
+    # A pixel whose ray misses the model keeps its stereo point.
+    fallback = np.array([1.0, 2.0, 3.0])
+    assert assistant.surface_point([-50.0, -50.0], fallback) is fallback
 
 
 def test_approach_then_steps_command_only_through_the_stream():

@@ -70,7 +70,10 @@ class AssistantParams:
     wedge_max_deg: float = 170.0
     stretch_gamma: float = 1.5
     alpha: float = 0.1
-    l_min: float = 0.005
+    l_min: float | None = None
+    """APS's minimum distance (m) of the assistance face from the target; None: the outermost
+    of ``radii``, beyond the paper's 5 mm: a push inside the ring the wedges are measured on
+    drags the measured material and the target with it (docs/decisions.md)."""
     kp: float = 0.5
     kd: float = 0.05
     weights: tuple[float, float, float] = (1.0, 0.5, 0.5)
@@ -165,6 +168,11 @@ class AssistantParams:
             if hasattr(section, f.name)
         }
         return cls(**values)
+
+    @property
+    def aps_l_min(self) -> float:
+        """The minimum distance (m) of the assistance face from the target that APS uses."""
+        return max(self.radii) if self.l_min is None else self.l_min
 
     def controller(self) -> Controller:
         """A fresh PD controller with these gains."""
@@ -278,12 +286,13 @@ class Assistant:
         """Starts assistance for the target drawn on the left image from ``pixel1`` to
         ``pixel2`` ((row, column) px): reconstructs the tissue model refined across the target
         (or takes ``model`` = (mesh, fixed vertex ids), e.g. from :func:`medic.mesh.load`, in
-        the world frame), anchors the target and the objective in it, and selects the
-        assistance position.
+        the world frame), anchors the target where the pixels' rays meet the model
+        (:meth:`surface_point`) and the objective in it, and selects the assistance position.
 
         Raises:
             PerceptionError: no tissue, no points, or a target pixel with no depth.
-            GeometryError: a target that does not lie on the reconstructed surface.
+            GeometryError: a target pixel whose ray misses the model and whose stereo point
+                does not lie on its surface.
         """
         p = self.params
         mask = self.segmenter.tissue(np.asarray(left))
@@ -300,6 +309,8 @@ class Assistant:
             )
         else:
             mesh, fixed = model
+        self.scene = RaycastScene(mesh, mesh.vertices)
+        q1, q2 = (self.surface_point(px, q) for px, q in ((pixel1, q1), (pixel2, q2)))
         material = Material(p.distance_modulus, p.shape_modulus, volume_modulus=p.volume_modulus)
         self.simulator = Simulator(
             mesh,
@@ -318,14 +329,13 @@ class Assistant:
             wedge_max_deg=p.wedge_max_deg,
             stretch_gamma=p.stretch_gamma,
         )
-        self.scene = RaycastScene(mesh, self.x0)
         self.visible = self.scene.visible_faces(self.camera, mask=mask, stride=p.visibility_stride)
         self.selection = select_assistance_position(
             self.simulator,
             self.x0,
             self.objective,
             self.visible,
-            l_min=p.l_min,
+            l_min=p.aps_l_min,
             alpha=p.alpha,
             clearance=p.approach_standoff,
         )
@@ -364,6 +374,17 @@ class Assistant:
         origin, direction = self.camera.rays(pixel[None, ::-1])
         ray = direction[0] / (direction[0] @ c.world_from_left[:3, 2])
         return origin[0] + ray * float(np.median(depth))
+
+    def surface_point(self, pixel: ArrayLike, fallback: np.ndarray) -> np.ndarray:
+        """The model surface point (3,) m that the left eye sees at ``pixel`` (row, column):
+        the first hit of the pixel's undistorted ray with the model, or ``fallback`` (the stereo
+        point) where the ray misses it. A target anchored so lies on the model however far the
+        reconstruction smoothed the surface away from the stereo points."""
+        c = self.stereo.calibration
+        uv = np.asarray(pixel, dtype=np.float64)[::-1].reshape(1, 1, 2)
+        undistorted = cv2.undistortPoints(uv, c.K1, c.D1, P=c.K1).reshape(2)
+        hit = self.scene.pick(self.camera, undistorted)
+        return fallback if hit is None else np.asarray(hit[2])
 
     def _nearest_visible_face(self, point: np.ndarray) -> int:
         """The visible face whose centroid is nearest to ``point`` seen from above (in x, y: a
@@ -444,7 +465,7 @@ class Assistant:
     def regrasp(self) -> Selection:
         """After a stall (beyond the paper; the ``medic-regrasp`` method): lifts the tool
         ``approach_standoff`` off along the contact normal, releases the model's coupling and
-        lets the model relax, re-runs APS on that state among the faces at least ``l_min`` from
+        lets the model relax, re-runs APS on that state among the faces at least ``aps_l_min`` from
         the last contact, and leaves the assistant ready for :meth:`approach`. The step budget
         carries on.
 
@@ -460,13 +481,13 @@ class Assistant:
         self.release()
         mesh = self.simulator.mesh
         centroids = self.x[mesh.surface_faces].mean(axis=1)
-        away = np.linalg.norm(centroids - self.surface_tip, axis=1) >= p.l_min
+        away = np.linalg.norm(centroids - self.surface_tip, axis=1) >= p.aps_l_min
         self.selection = select_assistance_position(
             self.simulator,
             self.x,
             self.objective,
             self.visible & away,
-            l_min=p.l_min,
+            l_min=p.aps_l_min,
             alpha=p.alpha,
             clearance=p.approach_standoff,
         )

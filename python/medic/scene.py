@@ -491,8 +491,9 @@ class ParamsSpec(_Spec):
     """Stretch enforcement multiplier γ of the initial feature distances."""
     alpha: float = _key(0.1, _number(">= 0"))
     """APS weighting parameter: the shear term's weight in the APS score."""
-    l_min: float = _key(0.005, _number(">= 0"))
-    """APS: minimum distance of a candidate control position from the target (m)."""
+    l_min: float | None = _key(None, _number(">= 0"))
+    """APS: minimum distance of a candidate control position from the target (m); ``None``:
+    the outermost of ``radii``, so the tool never presses on the ring the objective measures."""
     kp: float = _key(0.5, _number("> 0"))
     """Proportional gain of the servo law."""
     kd: float = _key(0.05, _number(">= 0"))
