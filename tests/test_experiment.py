@@ -3,6 +3,7 @@ hand computation, identical table.json across worker counts, Ray and resumption,
 trials kept."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -67,9 +68,19 @@ def test_summary_statistics_match_a_hand_computation():
                     "crashed": False,
                 }
             )
-    rows = {r["row"]: r for r in summarise("aps", results)["rows"]}
+    summary = summarise("aps", results)
+    rows = {r["row"]: r for r in summary["rows"]}
     ours, theirs = rows["P1 medic"], rows["P1 no-aps"]
     assert ours["rho_mean"] == pytest.approx(1.625) and ours["success_rate"] == 0.75
+    # 3 of 4 and 1 of 3 valid trials above 1.25: neither method reaches 80 % on P1.
+    assert summary["methods"]["medic"] == {
+        "trials": 4,
+        "successes": 3,
+        "success_rate": 0.75,
+        "phantoms": 1,
+        "at_80": 0,
+    }
+    assert summary["methods"]["no-aps"]["successes"] == 1
     assert theirs["n"] == 3 and theirs["invalid"] == 1
     d = np.array([1.2 - 1.8, 1.3 - 1.6, 1.0 - 1.2])
     half = 4.303 * d.std(ddof=1) / np.sqrt(3)  # t(0.975, 2)
@@ -97,6 +108,16 @@ def test_table_json_is_identical_across_workers_ray_and_resumption(tmp_path, cap
     )
     for name in ["table.md", "rho.png"]:
         assert (tmp_path / "one" / name).stat().st_size > 0
+    stamp = json.loads((tmp_path / "two" / "run.json").read_text())
+    assert stamp["command"] == "medic experiment --table aps --seeds 0:2 --sweep steps=2"
+    assert stamp["machine"]["cpus"] == os.cpu_count()
+    medic_time = stamp["methods"]["medic"]
+    assert (
+        0.0
+        < medic_time["seconds_per_step"]
+        < medic_time["trial_seconds"]
+        <= stamp["elapsed_seconds"] * 2
+    )
     assert "| medic steps=2 | P1 | 2 |" in capsys.readouterr().out
 
 

@@ -14,13 +14,18 @@ Trials run in a process pool (``workers``) or as Ray tasks (``ray_address``); a 
 depends only on its scene and seed. Each result is written to ``DIR/trials/`` as it arrives, so an
 interrupted experiment resumes from them; a trial that crashes is recorded with its error and
 counted apart, never dropped. ``table.json`` holds results only (no timings, paths or worker
-count): equal seeds give an identical file whatever ran them.
+count): equal seeds give an identical file whatever ran them. ``run.json`` stamps the run: the
+command, commit, machine and date, and its timings (wall time, seconds per control step).
 """
 
 from __future__ import annotations
 
+import datetime
 import json
 import os
+import platform
+import subprocess
+import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
@@ -211,6 +216,7 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
     from medic.trial import run_trial
 
     base = {"row": spec.row, "seed": spec.seed, **asdict(spec)}
+    start = time.perf_counter()
     try:
         overrides = {f"params.{k}": v for k, v in spec.overrides}
         scene = trial_scene(spec.phantom).with_overrides({"method.name": spec.method, **overrides})
@@ -243,6 +249,7 @@ def run_spec(spec: TrialSpec) -> dict[str, Any]:
         "crashed": False,
         **{k: result[k] for k in keep},
         "events": [e["kind"] for e in result["events"]],
+        "wall_seconds": time.perf_counter() - start,
     }
 
 
@@ -256,8 +263,9 @@ def run_experiment(
     sweep: tuple[str, list[float]] | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Runs (or resumes) the table's trials, writes ``table.json``, ``table.md`` and
-    ``rho.png`` into ``out`` and returns the summary."""
+    """Runs (or resumes) the table's trials, writes ``table.json``, ``table.md``, ``rho.png``
+    and ``run.json`` into ``out`` and returns the summary."""
+    start = time.perf_counter()
     out = Path(out)
     done_dir = out / "trials"
     done_dir.mkdir(parents=True, exist_ok=True)
@@ -277,8 +285,52 @@ def run_experiment(
     markdown = to_markdown(summary)
     (out / "table.md").write_text(markdown + "\n")
     box_plot(out / "rho.png", summary, ordered)
+    stamp = run_stamp(table, seeds, sweep, ordered, time.perf_counter() - start)
+    (out / "run.json").write_text(json.dumps(stamp, indent=1, sort_keys=True) + "\n")
     print(markdown)
     return summary
+
+
+def run_stamp(
+    table: str,
+    seeds: Sequence[int],
+    sweep: tuple[str, list[float]] | None,
+    results: list[dict[str, Any]],
+    elapsed: float,
+) -> dict[str, Any]:
+    """What produced a table and how long it took: the command, the commit (None outside a
+    git checkout), the machine, the UTC date, this invocation's wall time (s; trials read back
+    on a resume cost nothing) and, per method, the summed trial wall time (s) and the mean wall
+    time per control step (s) over the trials that ran."""
+    command = f"medic experiment --table {table} --seeds {seeds[0]}:{seeds[-1] + 1}"
+    if sweep is not None:
+        command += f" --sweep {sweep[0]}={','.join(f'{v:g}' for v in sweep[1])}"
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).parent,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = None
+    timings: dict[str, dict[str, float]] = {}
+    for method in dict.fromkeys(r["method"] for r in results):
+        ran = [r for r in results if r["method"] == method and "wall_seconds" in r]
+        per_step = [r["wall_seconds"] / r["steps"] for r in ran if r.get("steps")]
+        timings[method] = {
+            "trial_seconds": float(sum(r["wall_seconds"] for r in ran)),
+            "seconds_per_step": float(np.mean(per_step)) if per_step else float("nan"),
+        }
+    return {
+        "command": command,
+        "commit": commit,
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "elapsed_seconds": elapsed,
+        "methods": timings,
+    }
 
 
 def _execute(
@@ -345,8 +397,9 @@ def _on_ray(
 
 
 def summarise(table: str, results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Per row: n valid, invalid and crashed counts, ρ mean ± std, success rate, the per-seed ρ,
-    and the paired difference to the phantom's reference row with its 95 % t-interval."""
+    """Per row: n valid, invalid and crashed counts, ρ mean ± std, successes and their rate, the
+    per-seed ρ, and the paired difference to the phantom's reference row with its 95 %
+    t-interval; per method, the totals over its rows."""
     rows: dict[str, list[dict[str, Any]]] = {}
     for r in results:
         rows.setdefault(r["row"], []).append(r)
@@ -366,6 +419,7 @@ def summarise(table: str, results: list[dict[str, Any]]) -> dict[str, Any]:
             ],
             "rho_mean": float(rho.mean()) if len(rho) else None,
             "rho_std": float(rho.std(ddof=1)) if len(rho) > 1 else None,
+            "successes": sum(bool(r["success"]) for r in valid),
             "success_rate": float(np.mean([r["success"] for r in valid])) if valid else None,
             "exact_jacobian_share": _share(valid, "exact_jacobian_steps", "jacobian_steps"),
             "max_inverted_tets": max((r.get("max_inverted_tets", 0) for r in valid), default=0),
@@ -381,7 +435,23 @@ def summarise(table: str, results: list[dict[str, Any]]) -> dict[str, Any]:
         )
         row["reference"] = reference["row"]
         row["paired_difference"] = None if row is reference else _paired(row, reference)
-    return {"table": table, "rows": summary_rows}
+    return {"table": table, "rows": summary_rows, "methods": _by_method(summary_rows)}
+
+
+def _by_method(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per method (and sweep) over its phantoms: valid trials, successes, their rate, the
+    phantoms and those where it succeeds in at least 80 % of trials."""
+    out: dict[str, dict[str, Any]] = {}
+    for row in rows:
+        label = " ".join([row["method"], *(f"{k}={v:g}" for k, v in row["overrides"])])
+        total = out.setdefault(label, {"trials": 0, "successes": 0, "phantoms": 0, "at_80": 0})
+        total["trials"] += row["n"]
+        total["successes"] += row["successes"]
+        total["phantoms"] += 1
+        total["at_80"] += int(row["success_rate"] is not None and row["success_rate"] >= 0.8)
+    for total in out.values():
+        total["success_rate"] = total["successes"] / total["trials"] if total["trials"] else None
+    return out
 
 
 def _share(results: list[dict[str, Any]], part: str, whole: str) -> float | None:
@@ -439,6 +509,13 @@ def to_markdown(summary: dict[str, Any]) -> str:
             f"| {method} | {row['phantom'].upper()} | {row['n']} | {rho} | {success} | "
             f"{delta} | {exact} | {row['max_inverted_tets']} | {row['invalid']} | "
             f"{len(row['crashed'])} |"
+        )
+    lines.append("")
+    for label, total in summary["methods"].items():
+        rate = "—" if total["success_rate"] is None else f"{total['success_rate']:.0%}"
+        lines.append(
+            f"- {label}: {total['successes']} of {total['trials']} valid trials succeed ({rate}); "
+            f"at least 80 % on {total['at_80']} of {total['phantoms']} phantoms."
         )
     return "\n".join(lines)
 
