@@ -1,7 +1,8 @@
 """Embedding medic in a teleop loop: one assistance request, then one control step per frame.
 
-On the dVRK, `arm` is `medic.psm.DvrkPSM("PSM2")` and `frames()` reads your endoscope; here both
-come from the simulated P1 world. Run: python examples/teleop_loop.py [--steps N]
+On the dVRK, `arm` is `medic.psm.DvrkPSM(crtk.ral("medic"), "PSM2")` and `frames()` reads your
+endoscope; here both come from the simulated P1 world.
+Run: python examples/teleop_loop.py [--steps N]
 """
 
 import argparse

@@ -1,4 +1,5 @@
-"""CommandStream and DvrkPSM against a fake crtk client.
+"""CommandStream and DvrkPSM against a fake crtk client (both client generations are in
+tests/test_psm_dvrk.py).
 
 The fake has the dVRK Python client's method names and return shapes: ``measured_cp()`` and
 ``setpoint_cp()`` return ``(frame, timestamp)`` and raise ``TimeoutError`` when stale,
@@ -15,6 +16,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from dvrk_clients import EPOCH
 
 import medic
 from medic.psm import (
@@ -82,8 +84,22 @@ class FakeMoveHandle:
         return True
 
 
+class ClockRal:
+    """The part of ``crtk.ral`` the adapter uses, on a medic clock (ROS time = EPOCH + t)."""
+
+    def __init__(self, clock):
+        self.clock = clock
+
+    def now(self):
+        return EPOCH + self.clock.now()
+
+    def to_sec(self, t):
+        return float(t)
+
+
 class FakeCrtkPSM:
-    """Same method names and return shapes as ``dvrk.psm(ral, "PSM1")``; tracks instantly."""
+    """``dvrk.psm(ral, "PSM1")`` of dvrk_python 2.4 (the signatures of tests/dvrk_clients.py),
+    enabled and homed, tracking instantly and recording every call."""
 
     def __init__(self, clock, start):
         self.clock = clock
@@ -93,15 +109,21 @@ class FakeCrtkPSM:
         self.calls = []  # ("servo_cp", pose, t) | ("move_cp", pose, t) | ("hold", t) | ...
         self.on_servo = None
 
-    def measured_cp(self):
+    def measured_cp(self, wait_timeout=None):
         if self.stale:
-            raise TimeoutError("unable to get measured_cp (/PSM1/measured_cp)")
-        return self._measured, self.clock.now()
+            raise TimeoutError("last data received more than 5.0 seconds ago")
+        return self._measured, EPOCH + self.clock.now()
 
-    def setpoint_cp(self):
+    def setpoint_cp(self, wait_timeout=None):
         if self.stale:
-            raise TimeoutError("unable to get setpoint_cp (/PSM1/setpoint_cp)")
-        return self._setpoint, self.clock.now()
+            raise TimeoutError("last data received more than 5.0 seconds ago")
+        return self._setpoint, EPOCH + self.clock.now()
+
+    def operating_state(self, extra=None):
+        return "ENABLED"
+
+    def is_homed(self, extra=None):
+        return True
 
     def servo_cp(self, frame):
         assert isinstance(frame, FakeFrame)
@@ -141,7 +163,7 @@ def rig(tmp_path):
     """A virtual clock, the fake client, the adapter over it and a recorder."""
     clock = VirtualClock()
     client = FakeCrtkPSM(clock, START)
-    psm = DvrkPSM(client=client, kdl=FAKE_KDL)
+    psm = DvrkPSM(ClockRal(clock), client=client, kdl=FAKE_KDL)
     recorder = Recorder(tmp_path / "psm.jsonl", clock=clock)
     yield SimpleNamespace(clock=clock, client=client, psm=psm, recorder=recorder, tmp=tmp_path)
     recorder.close()
@@ -164,7 +186,7 @@ def test_dvrk_adapter_maps_calls_one_to_one(rig):
     rig.clock.advance(1.5)
     pose, stamp = psm.measured_cp_stamped()
     np.testing.assert_allclose(pose, START, atol=1e-15)
-    assert stamp == 1.5
+    assert stamp == EPOCH + 1.5
     np.testing.assert_allclose(psm.setpoint_cp(), START, atol=1e-15)
     target = make_pose(rotation_z(10.0), [0.0, 0.01, -0.09])
     psm.servo_cp(target)
@@ -177,30 +199,6 @@ def test_dvrk_adapter_maps_calls_one_to_one(rig):
     psm.hold()
     assert rig.client.calls[-1][0] == "hold"
     assert psm.describe() == {"type": "DvrkPSM", "arm": "PSM1"}
-
-
-class FakeOlderCrtkPSM(FakeCrtkPSM):
-    """crtk ≤ 1.2 shape: the frame alone unless called with ``extra=True``."""
-
-    def measured_cp(self, age=None, wait=None, extra=None):
-        frame, t = super().measured_cp()
-        return [frame, t] if extra else frame
-
-    def setpoint_cp(self, age=None, wait=None, extra=None):
-        frame, t = super().setpoint_cp()
-        return [frame, t] if extra else frame
-
-
-def test_dvrk_adapter_supports_the_older_client_shape(rig):
-    client = FakeOlderCrtkPSM(rig.clock, START)
-    psm = DvrkPSM(client=client, kdl=FAKE_KDL)
-    rig.clock.advance(0.25)
-    pose, stamp = psm.measured_cp_stamped()
-    np.testing.assert_allclose(pose, START, atol=1e-15)
-    assert stamp == 0.25
-    np.testing.assert_allclose(psm.measured_cp(), START, atol=1e-15)
-    CommandStream(psm, clock=rig.clock).step([0.2e-3, 0.0, 0.0])
-    assert len(client.servos()) == 2
 
 
 def test_dvrk_adapter_turns_stale_data_into_robot_error(rig):
@@ -529,7 +527,7 @@ class LockstepClock:
 def test_watchdog_thread_holds_a_stale_caller(tmp_path):
     clock = LockstepClock()
     client = FakeCrtkPSM(clock, START)
-    stream = CommandStream(DvrkPSM(client=client, kdl=FAKE_KDL), clock=clock)
+    stream = CommandStream(DvrkPSM(ClockRal(clock), client=client, kdl=FAKE_KDL), clock=clock)
     stream.step([1e-4, 0, 0])
     stream.start_watchdog(period=0.1)
     try:
