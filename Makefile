@@ -14,7 +14,7 @@ UV := $(BIN)/uv
 UV_FLAGS = --quiet --python $(BIN)/python
 LOCK_FLAGS = --universal --python-version 3.11 --generate-hashes --upgrade --quiet
 
-.PHONY: demo test test-latest lint develop bench fuzz lock FORCE
+.PHONY: demo test test-latest lint develop bench fuzz lock docs FORCE
 
 $(UV):
 	$(PYTHON) -m venv $(VENV)
@@ -32,8 +32,16 @@ $(VENV)/.installed-bench: requirements/bench.txt $(VENV)/.installed-locked
 	$(UV) pip install $(UV_FLAGS) --require-hashes -r requirements/bench.txt
 	touch $@
 
+# Debian's PyKDL (python3-pykdl, for the dVRK adapter's frame tests) is linked into the venv
+# where it is installed for the venv's Python ABI.
+PYKDL_LINK = import pathlib, sysconfig; \
+	so = pathlib.Path("/usr/lib/python3/dist-packages", "PyKDL." + sysconfig.get_config_var("SOABI") + ".so"); \
+	link = pathlib.Path(sysconfig.get_paths()["platlib"], so.name); \
+	so.exists() and not link.exists() and link.symlink_to(so)
+
 develop: $(VENV)/.installed-$(RESOLVE)
 	VIRTUAL_ENV=$(abspath $(VENV)) $(BIN)/maturin develop --release --locked
+	$(BIN)/python -c '$(PYKDL_LINK)'
 
 demo: develop
 	$(BIN)/medic demo --out $(DEMO_OUT)
@@ -56,11 +64,16 @@ lock: | $(UV)
 	$(UV) pip compile pyproject.toml --extra test --extra dev --extra bench $(LOCK_FLAGS) \
 		-c requirements/test.txt -o requirements/bench.txt
 
+# docs/experiments.md from the result files committed in docs/results/<table>/ (a run's
+# table.json and run.json, copied from `medic experiment --out`).
+docs: develop
+	$(BIN)/python docs/make_experiments.py
+
 lint: develop
 	cargo clippy --workspace --all-targets --release --locked -- -D warnings
 	cargo fmt --all --check
-	$(BIN)/ruff check python tests benchmarks examples scenes
-	$(BIN)/ruff format --check python tests benchmarks examples scenes
+	$(BIN)/ruff check python tests benchmarks examples scenes docs
+	$(BIN)/ruff format --check python tests benchmarks examples scenes docs
 	$(BIN)/python -m mypy.stubtest medic._core
 
 # Benchmarks print the README's performance tables. The bench lock adds the peers (CHOLMOD

@@ -1,5 +1,6 @@
 """Fake ``crtk`` and ``dvrk`` modules, one profile per client generation, for testing
-:class:`medic.psm.DvrkPSM` without ROS.
+:class:`medic.psm.DvrkPSM` without ROS, and the frames they carry: real PyKDL where it is
+installed, else a stand-in with ``M[i, j]`` and ``p[i]``.
 
 Their classes take the real signatures, listed in :data:`REAL_SIGNATURES` as read from the
 sources (dvrk_python 2.4.0 at 759534c and 2.3.0 at 4e89fc4, ``src/dvrk/psm.py`` and
@@ -16,8 +17,54 @@ than ``age`` (default ``expected_interval``); on ROS 2 no message arrives before
 from __future__ import annotations
 
 import inspect
-from types import ModuleType
+from types import ModuleType, SimpleNamespace
 from typing import Any
+
+# -- a PyKDL stand-in, for where PyKDL cannot be installed --------------------------------------
+
+
+class FakeVector:
+    def __init__(self, x=0.0, y=0.0, z=0.0):
+        self._v = [float(x), float(y), float(z)]
+
+    def __getitem__(self, i):
+        return self._v[i]
+
+
+class FakeRotation:
+    def __init__(self, *values):
+        values = values or (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+        assert len(values) == 9
+        self._m = [float(v) for v in values]
+
+    def __getitem__(self, index):
+        i, j = index
+        return self._m[3 * i + j]
+
+
+class FakeFrame:
+    def __init__(self, rotation=None, vector=None):
+        self.M = FakeRotation() if rotation is None else rotation
+        self.p = FakeVector() if vector is None else vector
+
+
+FAKE_KDL = SimpleNamespace(Frame=FakeFrame, Rotation=FakeRotation, Vector=FakeVector)
+
+
+try:
+    import PyKDL as KDL  # Debian's python3-pykdl, linked into the venv by `make develop`
+except ImportError:
+    KDL = FAKE_KDL
+
+REAL_KDL = KDL is not FAKE_KDL
+"""Whether the frames are real PyKDL frames (the tests say which ran)."""
+
+
+def frame(pose: Any) -> Any:
+    """A KDL frame of a 4×4 pose (m), built element by element (not through medic)."""
+    rotation = KDL.Rotation(*(float(v) for v in pose[:3, :3].ravel()))
+    return KDL.Frame(rotation, KDL.Vector(*(float(v) for v in pose[:3, 3])))
+
 
 EPOCH = 1.7e9
 """ROS time (s) at the fake clock's zero: valid stamps are never 0."""

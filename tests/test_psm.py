@@ -3,8 +3,8 @@ tests/test_psm_dvrk.py).
 
 The fake has the dVRK Python client's method names and return shapes: ``measured_cp()`` and
 ``setpoint_cp()`` return ``(frame, timestamp)`` and raise ``TimeoutError`` when stale,
-``servo_cp(frame)``, ``move_cp(frame)`` returns a handle with ``wait()``, ``hold()``. Frames are a
-small PyKDL stand-in (``M[i, j]``, ``p[i]``). Everything runs on a virtual clock.
+``servo_cp(frame)``, ``move_cp(frame)`` returns a handle with ``wait()``, ``hold()``. Frames are the
+PyKDL stand-in of tests/dvrk_clients.py (``M[i, j]``, ``p[i]``). Everything runs on a virtual clock.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from dvrk_clients import EPOCH
+from dvrk_clients import EPOCH, FAKE_KDL, FakeFrame, FakeRotation, FakeVector
 
 import medic
 from medic.psm import (
@@ -33,34 +33,6 @@ from medic.psm import (
 )
 
 # -- a PyKDL stand-in and a fake crtk client -----------------------------------------------------
-
-
-class FakeVector:
-    def __init__(self, x=0.0, y=0.0, z=0.0):
-        self._v = [float(x), float(y), float(z)]
-
-    def __getitem__(self, i):
-        return self._v[i]
-
-
-class FakeRotation:
-    def __init__(self, *values):
-        values = values or (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-        assert len(values) == 9
-        self._m = [float(v) for v in values]
-
-    def __getitem__(self, index):
-        i, j = index
-        return self._m[3 * i + j]
-
-
-class FakeFrame:
-    def __init__(self, rotation=None, vector=None):
-        self.M = FakeRotation() if rotation is None else rotation
-        self.p = FakeVector() if vector is None else vector
-
-
-FAKE_KDL = SimpleNamespace(Frame=FakeFrame, Rotation=FakeRotation, Vector=FakeVector)
 
 
 def frame_to_array(frame):

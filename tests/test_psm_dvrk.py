@@ -1,6 +1,7 @@
 """DvrkPSM against fake crtk/dvrk modules with the real signatures of both client generations
 (tests/dvrk_clients.py): construction, stamps, staleness, ROS 2 spinning, the operating state
-and move timeouts. Frames are the PyKDL stand-in of tests/test_psm.py."""
+and move timeouts. Frames are real PyKDL where it is installed (CI requires it), else the
+stand-in of tests/dvrk_clients.py."""
 
 from __future__ import annotations
 
@@ -8,19 +9,51 @@ import sys
 
 import numpy as np
 import pytest
-from dvrk_clients import EPOCH, REAL_SIGNATURES, Ral, WaitMoveHandle, modules, parameters
-from test_psm import FAKE_KDL, START, array_to_frame
+from dvrk_clients import (
+    EPOCH,
+    KDL,
+    REAL_KDL,
+    REAL_SIGNATURES,
+    Ral,
+    WaitMoveHandle,
+    frame,
+    modules,
+    parameters,
+)
+from scipy.spatial.transform import Rotation
+from test_psm import START
 
 import medic
-from medic.psm import CommandStream, DvrkPSM, VirtualClock
+from medic.psm import CommandStream, DvrkPSM, VirtualClock, pose_from_kdl, pose_to_kdl
 
 PROFILES = ["2.4", "2.3"]
+
+
+def test_frames_are_real_pykdl_where_required_and_convert_as_quaternions_say():
+    import os
+
+    if os.environ.get("MEDIC_REQUIRE_PYKDL") == "1":
+        assert REAL_KDL, "MEDIC_REQUIRE_PYKDL=1 but PyKDL is not importable"
+    print(f"frames: {'PyKDL ' + KDL.__file__ if REAL_KDL else 'the PyKDL stand-in'}")
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        pose = np.eye(4)
+        pose[:3, :3] = Rotation.from_quat(q).as_matrix()  # SciPy's (x, y, z, w)
+        pose[:3, 3] = rng.uniform(-0.1, 0.1, 3)
+        converted = pose_to_kdl(pose, KDL)
+        np.testing.assert_allclose(pose_from_kdl(converted), pose, atol=1e-12)
+        np.testing.assert_allclose(pose_from_kdl(frame(pose)), pose, atol=1e-12)
+        if REAL_KDL:
+            got = np.array(converted.M.GetQuaternion())  # PyKDL's (x, y, z, w)
+            assert min(np.abs(got - q).max(), np.abs(got + q).max()) <= 1e-12
 
 
 @pytest.fixture(params=PROFILES)
 def profile(request, monkeypatch):
     """The profile's fake modules installed as ``crtk`` and ``dvrk``."""
-    crtk, dvrk = modules(request.param, array_to_frame(START))
+    crtk, dvrk = modules(request.param, frame(START))
     monkeypatch.setitem(sys.modules, "crtk", crtk)
     monkeypatch.setitem(sys.modules, "dvrk", dvrk)
     return request.param
@@ -30,13 +63,13 @@ def connect(ral=None, **kwargs):
     """A DvrkPSM built the way a user builds it: from a ral and the arm's name."""
     ral = Ral() if ral is None else ral
     ral.t = 1.0
-    return ral, DvrkPSM(ral, "PSM2", kdl=FAKE_KDL, **kwargs)
+    return ral, DvrkPSM(ral, "PSM2", kdl=KDL, **kwargs)
 
 
 @pytest.mark.parametrize("name", PROFILES)
 def test_the_fakes_take_the_real_clients_signatures(name):
     real = REAL_SIGNATURES[name]
-    crtk, dvrk = modules(name, array_to_frame(START))
+    crtk, dvrk = modules(name, frame(START))
     ral = Ral()
     arm = dvrk.psm(ral, "PSM1")
     handle = WaitMoveHandle(ral, 0.0)
@@ -50,7 +83,7 @@ def test_the_fakes_take_the_real_clients_signatures(name):
 
 def test_a_keyword_the_real_client_lacks_fails_as_on_the_arm():
     # The adapter's former call: dvrk_python 2.4 has no expected_interval.
-    _, dvrk = modules("2.4", array_to_frame(START))
+    _, dvrk = modules("2.4", frame(START))
     with pytest.raises(TypeError, match="expected_interval"):
         dvrk.psm(Ral(), "PSM1", expected_interval=0.01)
     arm = dvrk.psm(Ral(), "PSM1")
@@ -99,7 +132,7 @@ def test_ros2_needs_spin_and_the_adapter_spins(profile):
     ral = Ral(ros2=True)
     assert not ral.receiving
     with pytest.raises(TimeoutError, match="no data"):
-        modules(profile, array_to_frame(START))[1].psm(ral, "PSM2").measured_cp()
+        modules(profile, frame(START))[1].psm(ral, "PSM2").measured_cp()
     _, psm = connect(ral)
     assert ral.spun
     np.testing.assert_allclose(psm.measured_cp(), START, atol=1e-15)
@@ -114,7 +147,7 @@ def test_topics_that_do_not_connect_are_a_robot_error(profile):
 
 def test_no_ral_is_a_clear_robot_error(profile):
     with pytest.raises(medic.RobotError, match=r"crtk\.ral"):
-        DvrkPSM(None, "PSM2", kdl=FAKE_KDL)
+        DvrkPSM(None, "PSM2", kdl=KDL)
 
 
 @pytest.mark.parametrize(("state", "homed"), [("DISABLED", True), ("ENABLED", False)])
