@@ -39,7 +39,9 @@ def provenance(run: dict) -> str:
     commit = (run["commit"] or "unknown")[:10]
     machine = f"{run['machine']['platform']}, {run['machine']['cpus']} CPUs"
     per_step = ", ".join(
-        f"{method} {t['seconds_per_step'] * 1e3:.0f} ms" for method, t in run["methods"].items()
+        f"{method} {t['seconds_per_step'] * 1e3:.0f} ms"
+        for method, t in run["methods"].items()
+        if t["seconds_per_step"] is not None
     )
     return (
         f"`{run['command']}` at commit `{commit}` on {machine}, {run['date']}; "

@@ -301,7 +301,7 @@ def run_stamp(
     """What produced a table and how long it took: the command, the commit (None outside a
     git checkout), the machine, the UTC date, this invocation's wall time (s; trials read back
     on a resume cost nothing) and, per method, the summed trial wall time (s) and the mean wall
-    time per control step (s) over the trials that ran."""
+    time per control step (s) over the trials that ran (None where none took a step)."""
     command = f"medic experiment --table {table} --seeds {seeds[0]}:{seeds[-1] + 1}"
     if sweep is not None:
         command += f" --sweep {sweep[0]}={','.join(f'{v:g}' for v in sweep[1])}"
@@ -315,13 +315,13 @@ def run_stamp(
         ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         commit = None
-    timings: dict[str, dict[str, float]] = {}
+    timings: dict[str, dict[str, float | None]] = {}
     for method in dict.fromkeys(r["method"] for r in results):
         ran = [r for r in results if r["method"] == method and "wall_seconds" in r]
         per_step = [r["wall_seconds"] / r["steps"] for r in ran if r.get("steps")]
         timings[method] = {
             "trial_seconds": float(sum(r["wall_seconds"] for r in ran)),
-            "seconds_per_step": float(np.mean(per_step)) if per_step else float("nan"),
+            "seconds_per_step": float(np.mean(per_step)) if per_step else None,
         }
     return {
         "command": command,
