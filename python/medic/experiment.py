@@ -265,7 +265,7 @@ def run_experiment(
 ) -> dict[str, Any]:
     """Runs (or resumes) the table's trials, writes ``table.json``, ``table.md``, ``rho.png``
     and ``run.json`` into ``out`` and returns the summary."""
-    start = time.perf_counter()
+    start, commit = time.perf_counter(), _commit()
     out = Path(out)
     done_dir = out / "trials"
     done_dir.mkdir(parents=True, exist_ok=True)
@@ -285,7 +285,7 @@ def run_experiment(
     markdown = to_markdown(summary)
     (out / "table.md").write_text(markdown + "\n")
     box_plot(out / "rho.png", summary, ordered)
-    stamp = run_stamp(table, seeds, sweep, ordered, time.perf_counter() - start)
+    stamp = run_stamp(table, seeds, sweep, ordered, time.perf_counter() - start, commit)
     (out / "run.json").write_text(json.dumps(stamp, indent=1, sort_keys=True) + "\n")
     print(markdown)
     return summary
@@ -297,24 +297,15 @@ def run_stamp(
     sweep: tuple[str, list[float]] | None,
     results: list[dict[str, Any]],
     elapsed: float,
+    commit: str | None,
 ) -> dict[str, Any]:
-    """What produced a table and how long it took: the command, the commit (None outside a
-    git checkout), the machine, the UTC date, this invocation's wall time (s; trials read back
-    on a resume cost nothing) and, per method, the summed trial wall time (s) and the mean wall
-    time per control step (s) over the trials that ran (None where none took a step)."""
+    """What produced a table and how long it took: the command, the ``commit`` the run started
+    at, the machine, the UTC date, this invocation's wall time (s; trials read back on a resume
+    cost nothing) and, per method, the summed trial wall time (s) and the mean wall time per
+    control step (s) over the trials that ran (None where none took a step)."""
     command = f"medic experiment --table {table} --seeds {seeds[0]}:{seeds[-1] + 1}"
     if sweep is not None:
         command += f" --sweep {sweep[0]}={','.join(f'{v:g}' for v in sweep[1])}"
-    try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=Path(__file__).parent,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        commit = None
     timings: dict[str, dict[str, float | None]] = {}
     for method in dict.fromkeys(r["method"] for r in results):
         ran = [r for r in results if r["method"] == method and "wall_seconds" in r]
@@ -331,6 +322,26 @@ def run_stamp(
         "elapsed_seconds": elapsed,
         "methods": timings,
     }
+
+
+def _commit() -> str | None:
+    """The checkout's HEAD commit, with "-dirty" when tracked files differ from it (None
+    outside a git checkout)."""
+    here = Path(__file__).parent
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        changed = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return f"{head}-dirty" if changed else head
 
 
 def _execute(
