@@ -36,7 +36,8 @@ the differences to its first row are paired; the intervals are Student's t at 95
 
 def provenance(run: dict) -> str:
     """One line: the command, commit, machine, date and timings of a run (``run.json``)."""
-    commit = (run["commit"] or "unknown")[:10]
+    head, _, dirty = (run["commit"] or "unknown").partition("-")
+    commit = f"`{head[:10]}`" + (" with uncommitted changes to tracked files" if dirty else "")
     machine = f"{run['machine']['platform']}, {run['machine']['cpus']} CPUs"
     per_step = ", ".join(
         f"{method} {t['seconds_per_step'] * 1e3:.0f} ms"
@@ -44,9 +45,9 @@ def provenance(run: dict) -> str:
         if t["seconds_per_step"] is not None
     )
     return (
-        f"`{run['command']}` at commit `{commit}` on {machine}, {run['date']}; "
-        f"{run['elapsed_seconds'] / 60:.1f} min of wall time; wall time per control step: "
-        f"{per_step}."
+        f"`{run['command']}` at commit {commit} on {machine}, {run['date']}; "
+        f"{run['elapsed_seconds'] / 60:.1f} min of wall time; a trial's wall time (the simulated "
+        f"world's rendering and truth solves included) per control step: {per_step}."
     )
 
 
