@@ -71,42 +71,37 @@ EPOCH = 1.7e9
 
 _NO_DEFAULT = inspect.Parameter.empty
 
+_SHARED_SIGNATURES = {
+    "psm.servo_cp": (("setpoint", _NO_DEFAULT),),
+    "psm.move_cp": (("goal", _NO_DEFAULT),),
+    "psm.hold": (),
+    "psm.operating_state": (("extra", None),),
+    "psm.is_homed": (("extra", None),),
+    "psm.check_connections": (("timeout", 5.0),),
+    "wait_move_handle.wait": (("is_busy", False), ("timeout", 30.0)),
+    "wait_move_handle.is_busy": (("timeout", 30.0),),
+    "ral.now": (),
+    "ral.to_sec": (("t", _NO_DEFAULT),),
+    "ral.spin": (),
+    "ral.create_child": (("child_namespace", _NO_DEFAULT),),
+    "ral.check_connections": (("timeout_seconds", 5.0), ("check_children", True)),
+}
+"""What both generations take alike."""
+
+_OLD_READ = (("age", None), ("wait", None), ("extra", None))
+
 REAL_SIGNATURES: dict[str, dict[str, tuple[tuple[str, Any], ...]]] = {
     "2.4": {
         "psm": (("ral", _NO_DEFAULT), ("arm_name", _NO_DEFAULT), ("connection_timeout", 5.0)),
         "psm.measured_cp": (("wait_timeout", None),),
         "psm.setpoint_cp": (("wait_timeout", None),),
-        "psm.servo_cp": (("setpoint", _NO_DEFAULT),),
-        "psm.move_cp": (("goal", _NO_DEFAULT),),
-        "psm.hold": (),
-        "psm.operating_state": (("extra", None),),
-        "psm.is_homed": (("extra", None),),
-        "psm.check_connections": (("timeout", 5.0),),
-        "wait_move_handle.wait": (("is_busy", False), ("timeout", 30.0)),
-        "wait_move_handle.is_busy": (("timeout", 30.0),),
-        "ral.now": (),
-        "ral.to_sec": (("t", _NO_DEFAULT),),
-        "ral.spin": (),
-        "ral.create_child": (("child_namespace", _NO_DEFAULT),),
-        "ral.check_connections": (("timeout_seconds", 5.0), ("check_children", True)),
+        **_SHARED_SIGNATURES,
     },
     "2.3": {
         "psm": (("ral", _NO_DEFAULT), ("arm_name", _NO_DEFAULT), ("expected_interval", 0.01)),
-        "psm.measured_cp": (("age", None), ("wait", None), ("extra", None)),
-        "psm.setpoint_cp": (("age", None), ("wait", None), ("extra", None)),
-        "psm.servo_cp": (("setpoint", _NO_DEFAULT),),
-        "psm.move_cp": (("goal", _NO_DEFAULT),),
-        "psm.hold": (),
-        "psm.operating_state": (("extra", None),),
-        "psm.is_homed": (("extra", None),),
-        "psm.check_connections": (("timeout", 5.0),),
-        "wait_move_handle.wait": (("is_busy", False), ("timeout", 30.0)),
-        "wait_move_handle.is_busy": (("timeout", 30.0),),
-        "ral.now": (),
-        "ral.to_sec": (("t", _NO_DEFAULT),),
-        "ral.spin": (),
-        "ral.create_child": (("child_namespace", _NO_DEFAULT),),
-        "ral.check_connections": (("timeout_seconds", 5.0), ("check_children", True)),
+        "psm.measured_cp": _OLD_READ,
+        "psm.setpoint_cp": _OLD_READ,
+        **_SHARED_SIGNATURES,
     },
 }
 """Per profile, each callable's parameters (name, default) after ``self``."""
