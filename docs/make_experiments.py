@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from medic.experiment import to_markdown
+from medic.provenance import describe
 
 DOCS = Path(__file__).parent
 RESULTS = DOCS / "results"
@@ -36,18 +37,15 @@ the differences to its first row are paired; the intervals are Student's t at 95
 
 def provenance(run: dict) -> str:
     """One line: the command, commit, machine, date and timings of a run (``run.json``)."""
-    head, _, dirty = (run["commit"] or "unknown").partition("-")
-    commit = f"`{head[:10]}`" + (" with uncommitted changes to tracked files" if dirty else "")
-    machine = f"{run['machine']['platform']}, {run['machine']['cpus']} CPUs"
     per_step = ", ".join(
         f"{method} {t['seconds_per_step'] * 1e3:.0f} ms"
         for method, t in run["methods"].items()
         if t["seconds_per_step"] is not None
     )
     return (
-        f"`{run['command']}` at commit {commit} on {machine}, {run['date']}; "
-        f"{run['elapsed_seconds'] / 60:.1f} min of wall time; a trial's wall time (the simulated "
-        f"world's rendering and truth solves included) per control step: {per_step}."
+        f"{describe(run)}; {run['elapsed_seconds'] / 60:.1f} min of wall time; a trial's "
+        "wall time (the simulated world's rendering and truth solves included) per control "
+        f"step: {per_step}."
     )
 
 

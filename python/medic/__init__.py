@@ -37,12 +37,14 @@ from medic._core import (
     SolveReport,
     SolverError,
     SolverParams,
+    SparseCholesky,
     StereoFrame,
     StereoRenderer,
     TetMesh,
     __version__,
     raycast,
     select_assistance_position,
+    thread_count,
     visible_faces,
 )
 from medic.assistant import Assistant, AssistantParams, StepRecord
@@ -80,6 +82,7 @@ __all__ = [
     "StepRecord",
     "SolverError",
     "SolverParams",
+    "SparseCholesky",
     "StereoFrame",
     "StereoRenderer",
     "TetMesh",
@@ -91,6 +94,7 @@ __all__ = [
     "report",
     "scene",
     "select_assistance_position",
+    "thread_count",
     "visible_faces",
     "world",
 ]

@@ -12,6 +12,7 @@ __all__ = [
     "ControlStep",
     "Controller",
     "Cylinder",
+    "DEBUG_ASSERTIONS",
     "Dissection",
     "ExposureObjective",
     "GeometryError",
@@ -35,6 +36,7 @@ __all__ = [
     "SolveReport",
     "SolverError",
     "SolverParams",
+    "SparseCholesky",
     "StereoFrame",
     "StereoRenderer",
     "TetMesh",
@@ -44,10 +46,14 @@ __all__ = [
     "heightfield",
     "raycast",
     "select_assistance_position",
+    "thread_count",
     "visible_faces",
 ]
 
 __version__: str
+DEBUG_ASSERTIONS: bool
+
+def thread_count() -> int: ...
 
 class MedicError(Exception): ...
 class MeshError(MedicError, ValueError): ...
@@ -220,6 +226,16 @@ class Simulator:
     ) -> NDArray[np.float64]: ...
     @property
     def characteristic_force(self) -> float: ...
+
+@final
+class SparseCholesky:
+    def __new__(cls, indices: ArrayLike, indptr: ArrayLike, n: int) -> SparseCholesky: ...
+    @property
+    def n(self) -> int: ...
+    @property
+    def precision(self) -> str | None: ...
+    def factorize(self, data: ArrayLike, *, precision: str = ...) -> None: ...
+    def solve(self, b: ArrayLike) -> NDArray[np.float64]: ...
 
 @final
 class Dissection:

@@ -20,11 +20,8 @@ command, commit, machine and date, and its timings (wall time, seconds per contr
 
 from __future__ import annotations
 
-import datetime
 import json
 import os
-import platform
-import subprocess
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -34,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from medic import provenance
 from medic._core import ParameterError
 
 __all__ = [
@@ -265,7 +263,7 @@ def run_experiment(
 ) -> dict[str, Any]:
     """Runs (or resumes) the table's trials, writes ``table.json``, ``table.md``, ``rho.png``
     and ``run.json`` into ``out`` and returns the summary."""
-    start, commit = time.perf_counter(), _commit()
+    start, commit = time.perf_counter(), provenance.commit()
     out = Path(out)
     done_dir = out / "trials"
     done_dir.mkdir(parents=True, exist_ok=True)
@@ -315,33 +313,10 @@ def run_stamp(
             "seconds_per_step": float(np.mean(per_step)) if per_step else None,
         }
     return {
-        "command": command,
-        "commit": commit,
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        **provenance.stamp(command, commit),
         "elapsed_seconds": elapsed,
         "methods": timings,
     }
-
-
-def _commit() -> str | None:
-    """The checkout's HEAD commit, with "-dirty" when tracked files differ from it (None
-    outside a git checkout)."""
-    here = Path(__file__).parent
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        changed = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=here,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return f"{head}-dirty" if changed else head
 
 
 def _execute(

@@ -6,6 +6,7 @@ use pyo3::prelude::*;
 mod aps;
 mod arrays;
 mod control;
+mod diff;
 mod dynamics;
 mod error;
 mod exceptions;
@@ -24,6 +25,16 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     aps::register(m)?;
     registration::register(m)?;
     control::register(m)?;
+    diff::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("DEBUG_ASSERTIONS", medic_core::DEBUG_ASSERTIONS)?;
+    m.add_function(wrap_pyfunction!(thread_count, m)?)?;
     Ok(())
+}
+
+/// The number of threads medic's parallel loops run on: all cores, or `RAYON_NUM_THREADS` when
+/// it is set before medic first runs in parallel.
+#[pyfunction]
+fn thread_count() -> usize {
+    medic_core::thread_count()
 }
