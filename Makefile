@@ -7,7 +7,8 @@ PYTHON ?= python3
 UV_VERSION := 0.13.15
 export CARGO_TARGET_DIR ?= $(CURDIR)/target
 DEMO_OUT ?= out/demo
-# locked: the versions of requirements/test.txt; latest: the newest that pyproject.toml allows.
+# locked: the versions of requirements/test.txt; bench: those plus the bench peers of
+# requirements/bench.txt; latest: the newest that pyproject.toml allows.
 RESOLVE ?= locked
 
 UV := $(BIN)/uv
@@ -64,10 +65,12 @@ lock: | $(UV)
 	$(UV) pip compile pyproject.toml --extra test --extra dev --extra bench $(LOCK_FLAGS) \
 		-c requirements/test.txt -o requirements/bench.txt
 
-# docs/experiments.md from the result files committed in docs/results/<table>/ (a run's
-# table.json and run.json, copied from `medic experiment --out`).
+# docs/experiments.md and docs/performance.md from the result files committed in docs/results/
+# (a run's table.json and run.json, copied from `medic experiment --out`; bench/bench.json, copied
+# from `make bench`'s out/bench.json).
 docs: develop
 	$(BIN)/python docs/make_experiments.py
+	$(BIN)/python docs/make_performance.py
 
 lint: develop
 	cargo clippy --workspace --all-targets --release --locked -- -D warnings
@@ -76,9 +79,11 @@ lint: develop
 	$(BIN)/ruff format --check python tests benchmarks examples scenes docs
 	$(BIN)/python -m mypy.stubtest medic._core
 
-# Benchmarks print the README's performance tables. The bench lock adds the peers (CHOLMOD
-# through scikit-sparse, which builds against Debian's libsuitesparse-dev and libopenblas-dev;
-# NVIDIA Newton's XPBD on warp's CPU back end) at the test lock's versions of the rest.
+# Benchmarks: `medic bench` (docs/performance.md's result file) and the scripts behind the
+# README's other performance tables. The bench lock adds the peers (CHOLMOD through
+# scikit-sparse, which builds against Debian's libsuitesparse-dev and libopenblas-dev; NVIDIA
+# Newton's XPBD on warp's CPU back end) at the test lock's versions of the rest; `RESOLVE=bench
+# make test` installs them too, and CI runs their smoke tests that way.
 bench: develop $(VENV)/.installed-bench
 	mkdir -p out && $(BIN)/medic bench --json out/bench.json
 	$(BIN)/python benchmarks/solver_convergence.py

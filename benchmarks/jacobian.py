@@ -1,7 +1,8 @@
 """Factorization, J_d and the converged control step on the groove phantom: our sparse
-Cholesky next to CHOLMOD's on the same matrix, J_d and the forward solve amortized over a
-40-step push with factorization reuse, and the finite-difference Jacobian (6 Newton solves,
-each with a fresh factorization) as the peer of J_d.
+Cholesky (f32 and f64) next to CHOLMOD's on the same matrix, J_d and the forward solve amortized
+over a 40-step push with factorization reuse, and a fresh J_d next to the finite-difference
+Jacobian (6 Newton solves, each with a fresh factorization). Each comparison alternates the two
+sides under the same clock; run with RAYON_NUM_THREADS and OPENBLAS_NUM_THREADS equal.
 
     python benchmarks/jacobian.py [--json FILE]
 
@@ -18,8 +19,12 @@ import time
 import numpy as np
 
 import medic
-from medic.bench.peers import cholmod_factorization, finite_difference_jacobian
-from medic.bench.table import median_ms
+from medic.bench.peers import (
+    cholmod_factorization,
+    finite_difference_jacobian,
+    our_factorization,
+)
+from medic.bench.table import alternate
 from medic.mesh import groove_phantom, nearest_surface_face
 
 STEPS = 40
@@ -64,45 +69,37 @@ def measure(cell: float) -> dict:
         cg += sim.last_jacobian_report.cg_iterations
     p = points[-1]
 
-    # A fresh numeric factorization (symbolic analysis reused) of the exact Hessian at x: in
-    # single precision, the preconditioner J_d and Newton make (CHOLMOD's is double).
-    ours = []
-    for _ in range(5):
-        fresh = medic.Simulator(mesh, fixed_of(sim, mesh))
-        fresh.couple(face)
-        fresh.jacobian(x, p)
-        ours.append(fresh.last_jacobian_report.factorization_seconds)
-    n = 3 * (mesh.n_vertices - len(fixed_of(sim, mesh)))
-    cholmod = median_ms(cholmod_factorization(sim, x, p), 5) / 1e3
-    fd = median_ms(lambda: finite_difference_jacobian(sim, face, x, p), 3) / 1e3
-    sim.couple(face)
-    sim.jacobian(x, p)  # J_d with a fresh factorization, the FD Jacobian's counterpart
-    fresh_jacobian = sim.last_jacobian_report.seconds
+    # Like for like, each pair timed in turn by the same clock around a Python call: the numeric
+    # factorization of the exact Hessian at x (each library's symbolic analysis done once), ours
+    # in f32 (the preconditioner J_d and Newton make) and in f64, against CHOLMOD's (f64); J_d
+    # with a fresh factorization against the finite differences (each solve factoring afresh).
+    data, indices, indptr, n = sim.hessian(x, p)
+    cholmod = cholmod_factorization(data, indices, indptr, n)
+    f32, cholmod_t = alternate(our_factorization(data, indices, indptr, n, "f32"), cholmod, 5)
+    f64, _ = alternate(our_factorization(data, indices, indptr, n, "f64"), cholmod, 5)
+
+    def fresh() -> None:
+        sim.couple(face)  # drops the stored factorization
+        sim.jacobian(x, p)
+
+    fresh_t, fd = alternate(fresh, lambda: finite_difference_jacobian(sim, face, x, p), 3)
     return {
         "cell_mm": cell * 1e3,
         "vertices": mesh.n_vertices,
         "dofs": n,
-        "factorization_ms": float(np.median(ours)) * 1e3,
-        "cholmod_ms": cholmod * 1e3,
-        "factorization_ratio": float(np.median(ours)) / cholmod,
+        "factorization_f32_ms": f32.median_ms,
+        "factorization_f64_ms": f64.median_ms,
+        "cholmod_ms": cholmod_t.median_ms,
         "step_mean_ms": float(np.mean(solve_s)) * 1e3,
         "step_max_ms": float(np.max(solve_s)) * 1e3,
         "jacobian_mean_ms": float(np.mean(jacobian_s)) * 1e3,
         "jacobian_max_ms": float(np.max(jacobian_s)) * 1e3,
         "factorizations_in_40_steps": factorizations,
         "jacobian_cg_iterations": cg,
-        "fd_jacobian_ms": fd * 1e3,
-        "fd_over_amortized_jacobian": fd / float(np.mean(jacobian_s)),
-        "fresh_jacobian_ms": fresh_jacobian * 1e3,
+        "fresh_jacobian_ms": fresh_t.median_ms,
+        "fd_jacobian_ms": fd.median_ms,
+        "fd_over_fresh_jacobian": fd.median_ms / fresh_t.median_ms,
     }
-
-
-def fixed_of(sim: medic.Simulator, mesh: medic.TetMesh) -> np.ndarray:
-    """The attachment of ``sim``: the vertices that are neither free nor coupled."""
-    prescribed = np.ones(mesh.n_vertices, dtype=bool)
-    prescribed[sim.free_vertices] = False
-    prescribed[sim.coupled_vertices] = False
-    return np.flatnonzero(prescribed)
 
 
 def main() -> None:
@@ -112,18 +109,18 @@ def main() -> None:
     rows = [measure(0.005), measure(0.004)]
     print("Groove phantom 45°, contact on the flat top dragged around a 2.5 mm circle, 40 × 0.8 mm")
     print(
-        f"{'cell':>5} {'DOFs':>5} | {'f32 factor':>10} {'CHOLMOD':>8} {'ratio':>6} | "
-        f"{'step ms mean/max':>16} | {'J_d ms mean/max':>15} {'FD J ms':>8} {'FD/J':>6} | "
-        f"{'factorizations':>14}"
+        f"{'cell':>5} {'DOFs':>5} | {'f32':>5} {'f64':>5} {'CHOLMOD':>8} | "
+        f"{'step ms mean/max':>16} | {'J_d ms mean/max':>15} | {'fresh J_d':>9} {'FD J':>6} "
+        f"{'FD/J':>5} | {'factorizations':>14}"
     )
     for r in rows:
         print(
-            f"{r['cell_mm']:>5.1f} {r['dofs']:>5} | {r['factorization_ms']:>10.1f} "
-            f"{r['cholmod_ms']:>8.1f} {r['factorization_ratio']:>6.2f} | "
+            f"{r['cell_mm']:>5.1f} {r['dofs']:>5} | {r['factorization_f32_ms']:>5.1f} "
+            f"{r['factorization_f64_ms']:>5.1f} {r['cholmod_ms']:>8.1f} | "
             f"{r['step_mean_ms']:>7.1f} / {r['step_max_ms']:>6.1f} | "
-            f"{r['jacobian_mean_ms']:>6.1f} / {r['jacobian_max_ms']:>6.1f} "
-            f"{r['fd_jacobian_ms']:>8.1f} {r['fd_over_amortized_jacobian']:>6.1f} | "
-            f"{r['factorizations_in_40_steps']:>14}"
+            f"{r['jacobian_mean_ms']:>6.1f} / {r['jacobian_max_ms']:>6.1f} | "
+            f"{r['fresh_jacobian_ms']:>9.1f} {r['fd_jacobian_ms']:>6.1f} "
+            f"{r['fd_over_fresh_jacobian']:>5.1f} | {r['factorizations_in_40_steps']:>14}"
         )
     if args.json:
         with open(args.json, "w") as handle:

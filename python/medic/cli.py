@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -59,6 +60,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     bench.add_argument("--json", type=Path, default=None, help="also write the rows here")
     bench.add_argument("--repeats", type=int, default=5, help="timed calls per median")
+    bench.add_argument(
+        "--threads",
+        type=_thread_counts,
+        default=_thread_counts(f"1,{os.cpu_count() or 1}"),
+        help="comma-separated thread counts, one child process each (default: 1 and all cores)",
+    )
     replay = commands.add_parser(
         "replay", help="re-drive a SimulatedPSM from a PSM log and report divergence"
     )
@@ -102,7 +109,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     elif args.command == "bench":
         from medic.bench import write_bench
 
-        write_bench(quick=args.quick, repeats=args.repeats, json_path=args.json)
+        write_bench(
+            quick=args.quick, repeats=args.repeats, json_path=args.json, threads=args.threads
+        )
     elif args.command == "replay":
         return run_replay(args)
     return 0
@@ -110,3 +119,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def _thread_counts(text: str) -> list[int]:
+    """ "1,2" → [1, 2]: distinct positive thread counts, in the order given."""
+    try:
+        counts = list(dict.fromkeys(int(part) for part in text.split(",")))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"thread counts must be integers, got {text!r}") from None
+    if not counts or min(counts) < 1:
+        raise argparse.ArgumentTypeError(f"thread counts must be ≥ 1, got {text!r}")
+    return counts

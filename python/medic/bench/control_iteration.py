@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 import medic
-from medic.bench.table import Row
+from medic.bench.table import Row, Timing
 from medic.demo import builtin_scene
 from medic.world import PhantomWorld
 
@@ -67,9 +67,9 @@ def per_stage_ms(records: list[medic.StepRecord]) -> dict[str, np.ndarray]:
 
 
 def control_iteration(steps: int = STEPS, seeds: tuple[int, ...] = SEEDS) -> list[Row]:
-    """One row per model: the mean over ``seeds`` of each push's mean control iteration (the
-    per-seed means, the largest step, the registered solve's share and the J_d fall-backs in
-    the note)."""
+    """One row per model: the mean over ``seeds`` of each push's mean control iteration and the
+    range of those means (the per-seed means, the largest step, the registered solve's share and
+    the exact J_d steps in the note)."""
     rows = []
     for name in MODELS:
         means, registration, largest, exact, with_jd, tets = [], [], 0.0, 0, 0, 0
@@ -89,8 +89,9 @@ def control_iteration(steps: int = STEPS, seeds: tuple[int, ...] = SEEDS) -> lis
                 "control_iteration",
                 f"{name} ({tets} tets)",
                 f"mean over {len(seeds)} {steps}-step pushes (seeds {seeds[0]}–{seeds[-1]})",
-                float(np.mean(means)),
-                note=f"per seed {per_seed} ms; max {largest:.1f} ms; registered solve "
+                Timing(float(np.mean(means)), min(means), max(means)),
+                note=f"the range is over the seeds' means (per seed {per_seed} ms); max "
+                f"{largest:.1f} ms; registered solve "
                 f"{np.mean(registration):.1f} ms per step (budget 15); J_d from the exact "
                 f"Hessian in {exact} of {with_jd} steps",
                 budget_ms=33.0,

@@ -1,15 +1,18 @@
 """The peers ``medic bench`` times against, apart from Newton's XPBD (:mod:`.newton_xpbd`) and
 the NumPy objective (:mod:`.numpy_objective`): finite differences and the naive per-candidate
-refactorization through our own solver, CHOLMOD (scikit-sparse) and Embree (embreex through
-trimesh). The optional ones import their library when called."""
+refactorization through our own solver, CHOLMOD (scikit-sparse) and Embree (embreex). The
+optional ones import their library when called."""
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
 import numpy as np
 
-from medic._core import Camera, Simulator, TetMesh
+from medic._core import Camera, Simulator, SparseCholesky, TetMesh
 
 FD_STEP = 1e-6
 """Finite-difference step of the J_d peer (m)."""
@@ -35,9 +38,21 @@ def naive_candidate_jacobian(
     return rows @ jd.reshape(-1, 3)
 
 
-def cholmod_factorization(sim: Simulator, x: np.ndarray, p: np.ndarray) -> Callable[[], object]:
-    """A numeric CHOLMOD factorization (symbolic analysis done once, outside) of the same
-    matrix our J_d factors: the exact Hessian at ``x`` with the conditions for ``p``.
+def our_factorization(
+    data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, n: int, precision: str
+) -> Callable[[], object]:
+    """Our numeric factorization of that matrix in ``precision`` ("f64" or "f32"; symbolic
+    analysis done once, outside), called from Python as CHOLMOD's is."""
+    cholesky = SparseCholesky(indices, indptr, n)
+    return lambda: cholesky.factorize(data, precision=precision)
+
+
+def cholmod_factorization(
+    data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, n: int
+) -> Callable[[], object]:
+    """CHOLMOD's numeric factorization (scikit-sparse, double precision, its own supernodal
+    analysis done once, outside) of the full symmetric matrix with lower triangle
+    (data, indices, indptr); it uses as many BLAS threads as OpenBLAS is given.
 
     Raises:
         ImportError: scikit-sparse is not installed (the ``bench`` extra).
@@ -47,7 +62,6 @@ def cholmod_factorization(sim: Simulator, x: np.ndarray, p: np.ndarray) -> Calla
         from sksparse.cholmod import analyze
     except ImportError as error:
         raise ImportError('CHOLMOD needs scikit-sparse: pip install "medic[bench]"') from error
-    data, indices, indptr, n = sim.hessian(x, p)
     lower = sp.csc_matrix((data, indices, indptr), shape=(n, n))
     matrix = (lower + lower.T - sp.diags(lower.diagonal())).tocsc()
     factor = analyze(matrix)
@@ -64,25 +78,89 @@ def camera_rays(camera: Camera, stride: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 class Embree:
-    """First hits of rays on the surface of ``mesh`` at state ``x`` with Embree (embreex,
-    through trimesh's ray module; one thread)."""
+    """First hits of fixed rays (origins, directions (P, 3)) on the surface of ``mesh`` at state
+    ``x`` with Embree, through embreex's own scene (its cheapest path: ``EmbreeScene.run``
+    loops over the rays on one thread and holds the GIL). With ``processes`` > 1 the rays are
+    split over that many worker processes, each with its own scene (started and warmed here,
+    outside any timing; the results come back through pipes). Use as a context manager, or
+    call :meth:`close`."""
 
-    def __init__(self, mesh: TetMesh, x: np.ndarray) -> None:
-        import trimesh
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
+    def __init__(
+        self,
+        mesh: TetMesh,
+        x: np.ndarray,
+        origins: np.ndarray,
+        directions: np.ndarray,
+        *,
+        processes: int = 1,
+    ) -> None:
+        triangles = np.asarray(x, dtype=np.float32)[mesh.surface_faces]
+        rays = (np.asarray(origins, np.float32), np.asarray(directions, np.float32))
+        self.n_faces = len(mesh.surface_faces)
+        bounds = np.linspace(0, len(rays[0]), processes + 1).astype(int)
+        self.chunks = list(zip(bounds[:-1], bounds[1:], strict=True))
+        self.pool: ProcessPoolExecutor | None = None
+        if processes == 1:
+            _embree_init(triangles, *rays)
+        else:
+            self.pool = ProcessPoolExecutor(
+                processes,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_embree_init,
+                initargs=(triangles, *rays),
+            )
+            self.render()
 
-        surface = trimesh.Trimesh(vertices=x, faces=mesh.surface_faces, process=False)
-        self.intersector = RayMeshIntersector(surface)
+    def _map(self, task: Callable[[int, int], Any]) -> list[Any]:
+        if self.pool is None:
+            return [task(*self.chunks[0])]
+        starts, stops = zip(*self.chunks, strict=True)
+        return list(self.pool.map(task, starts, stops))
 
-    def hits(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(face ids, ray ids, points) of the first hits."""
-        return self.intersector.intersects_id(
-            origins, directions, multiple_hits=False, return_locations=True
-        )
+    def render(self) -> dict[str, np.ndarray]:
+        """Distance, face, barycentric (u, v) and geometric normal of every ray's first hit
+        (embreex's ``output=1``; face -1 for a miss): what our full-frame render returns."""
+        parts = self._map(_embree_render)
+        return {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
 
-    def visible(self, origins: np.ndarray, directions: np.ndarray, n_faces: int) -> np.ndarray:
-        """M^vis from these rays: faces hit first by at least one of them."""
-        first = self.intersector.intersects_first(origins, directions)
-        visible = np.zeros(n_faces, dtype=bool)
-        visible[first[first >= 0]] = True
+    def visible(self) -> np.ndarray:
+        """M^vis from the rays: faces hit first by at least one of them (ids only)."""
+        visible = np.zeros(self.n_faces, dtype=bool)
+        for faces in self._map(_embree_first_faces):
+            visible[faces] = True
         return visible
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
+            self.pool = None
+
+    def __enter__(self) -> Embree:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+
+_EMBREE: dict[str, Any] = {}
+"""This process's Embree scene and rays (set by :func:`_embree_init`)."""
+
+
+def _embree_init(triangles: np.ndarray, origins: np.ndarray, directions: np.ndarray) -> None:
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene, triangles)
+    _EMBREE.update(scene=scene, origins=origins, directions=directions)
+
+
+def _embree_render(start: int, stop: int) -> dict[str, np.ndarray]:
+    o, d = _EMBREE["origins"][start:stop], _EMBREE["directions"][start:stop]
+    return _EMBREE["scene"].run(o, d, output=1)
+
+
+def _embree_first_faces(start: int, stop: int) -> np.ndarray:
+    o, d = _EMBREE["origins"][start:stop], _EMBREE["directions"][start:stop]
+    faces = _EMBREE["scene"].run(o, d)
+    return np.unique(faces[faces >= 0])

@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -23,44 +24,121 @@ STAGES = (
 
 
 @dataclass(frozen=True)
+class Timing:
+    """Wall times (ms) of repeated calls: their median and range."""
+
+    median_ms: float
+    low_ms: float
+    high_ms: float
+
+    @classmethod
+    def of(cls, seconds: Sequence[float]) -> Timing:
+        """The median and range of ``seconds`` (at least one), in ms."""
+        if len(seconds) == 0:
+            raise ValueError("a timing needs at least one sample")
+        ms = np.asarray(seconds, dtype=np.float64) * 1e3
+        return cls(float(np.median(ms)), float(ms.min()), float(ms.max()))
+
+
+@dataclass(frozen=True)
 class Row:
-    """One measurement: ``ours_ms`` and ``peer_ms`` are medians (ms) of the same work;
-    ratio = peer_ms / ours_ms (> 1: medic is faster); no peer: ``peer`` and the rest None."""
+    """One measurement at ``threads`` threads (ours and the peer's, in the same process run):
+    ``ours`` and ``peer_timing`` are median and range (ms) of the same work; ratio = peer
+    median / ours (> 1: medic is faster); no peer: ``peer`` and ``peer_timing`` None. A peer that
+    cannot use ``threads`` threads runs on ``peer_threads``."""
 
     stage: str
     mesh: str
     what: str
-    ours_ms: float
+    ours: Timing
     peer: str | None = None
-    peer_ms: float | None = None
+    peer_timing: Timing | None = None
     note: str = ""
     """What was equalised between the two, or what the figure includes."""
     budget_ms: float | None = None
     """The DESIGN.md §4 target for ``ours_ms``, where there is one."""
     tets: int | None = None
+    threads: int = 1
+    """Threads medic ran on (and the peer, unless ``peer_threads`` says otherwise)."""
+    peer_threads: int | None = None
+    """Threads the peer ran on; None: as many as medic."""
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
             raise ValueError(f"stage must be one of {STAGES}, got {self.stage!r}")
 
     @property
+    def ours_ms(self) -> float:
+        return self.ours.median_ms
+
+    @property
+    def peer_ms(self) -> float | None:
+        return None if self.peer_timing is None else self.peer_timing.median_ms
+
+    @property
+    def equal_threads(self) -> bool:
+        """Whether the peer ran on as many threads as medic."""
+        return self.peer_threads is None or self.peer_threads == self.threads
+
+    @property
     def ratio(self) -> float | None:
         return None if self.peer_ms is None else self.peer_ms / self.ours_ms
 
     def to_dict(self) -> dict[str, object]:
-        return {**asdict(self), "ratio": self.ratio}
+        record = asdict(self)
+        ours, peer = record.pop("ours"), record.pop("peer_timing")
+        return {
+            **record,
+            "ours_ms": ours["median_ms"],
+            "ours_range_ms": [ours["low_ms"], ours["high_ms"]],
+            "peer_ms": None if peer is None else peer["median_ms"],
+            "peer_range_ms": None if peer is None else [peer["low_ms"], peer["high_ms"]],
+            "ratio": self.ratio,
+            "equal_threads": self.equal_threads,
+        }
+
+    @classmethod
+    def from_dict(cls, record: dict[str, Any]) -> Row:
+        """The row :meth:`to_dict` wrote."""
+        fields = {k: v for k, v in record.items() if k in cls.__dataclass_fields__}
+        fields["ours"] = Timing(record["ours_ms"], *record["ours_range_ms"])
+        if record["peer_ms"] is not None:
+            fields["peer_timing"] = Timing(record["peer_ms"], *record["peer_range_ms"])
+        return cls(**fields)
+
+
+def timing(run: Callable[[], object], repeats: int, *, warm_up: int = 1) -> Timing:
+    """Wall times of ``repeats`` calls of ``run`` after ``warm_up`` untimed ones."""
+    for _ in range(warm_up):
+        run()
+    return Timing.of([_seconds(run) for _ in range(repeats)])
 
 
 def median_ms(run: Callable[[], object], repeats: int, *, warm_up: int = 1) -> float:
     """Median wall time (ms) of ``repeats`` calls of ``run`` after ``warm_up`` untimed ones."""
+    return timing(run, repeats, warm_up=warm_up).median_ms
+
+
+def alternate(
+    ours: Callable[[], object], peer: Callable[[], object], repeats: int, *, warm_up: int = 1
+) -> tuple[Timing, Timing]:
+    """Wall times of ``ours`` and ``peer``, called in turn ``repeats`` times each after
+    ``warm_up`` untimed calls of both: the same clock (``time.perf_counter`` around the call),
+    and both sampled across the same stretch of the machine's load."""
     for _ in range(warm_up):
-        run()
-    times = []
+        ours()
+        peer()
+    ours_seconds, peer_seconds = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times) * 1e3)
+        ours_seconds.append(_seconds(ours))
+        peer_seconds.append(_seconds(peer))
+    return Timing.of(ours_seconds), Timing.of(peer_seconds)
+
+
+def _seconds(run: Callable[[], object]) -> float:
+    start = time.perf_counter()
+    run()
+    return time.perf_counter() - start
 
 
 def growth_exponent(sizes: Sequence[float], times: Sequence[float]) -> float:
@@ -72,33 +150,43 @@ def growth_exponent(sizes: Sequence[float], times: Sequence[float]) -> float:
 
 
 def format_table(rows: Sequence[Row]) -> str:
-    """The rows as a Markdown table (times in ms), each row's note as a numbered footnote
-    below it (what was equalised with the peer, or what the figure includes)."""
+    """The rows as a Markdown table (median ms, the range over repeats in brackets), each
+    distinct note as a numbered footnote below it (what was equalised with the peer, or what
+    the figure includes)."""
     lines = [
-        "| stage | mesh | what | ours ms | peer | peer ms | ratio | budget ms | note |",
-        "|---|---|---|---:|---|---:|---:|---:|---|",
+        "| stage | mesh | what | threads | ours ms | peer | peer ms | ratio | budget ms | note |",
+        "|---|---|---|---|---:|---|---:|---:|---:|---|",
     ]
     notes: list[str] = []
     for r in rows:
         mark = ""
         if r.note:
-            notes.append(r.note)
-            mark = f"[{len(notes)}]"
+            if r.note not in notes:
+                notes.append(r.note)
+            mark = f"[{notes.index(r.note) + 1}]"
+        threads = f"{r.threads}" if r.equal_threads else f"{r.threads} (peer {r.peer_threads})"
         lines.append(
-            f"| {r.stage} | {r.mesh} | {r.what} | {_ms(r.ours_ms)} | {r.peer or '—'} | "
-            f"{_ms(r.peer_ms)} | {'—' if r.ratio is None else f'{r.ratio:.2f}'} | "
-            f"{_ms(r.budget_ms)} | {mark} |"
+            f"| {r.stage} | {r.mesh} | {r.what} | {threads} | {format_timing(r.ours)} | "
+            f"{r.peer or '—'} | {format_timing(r.peer_timing)} | "
+            f"{'—' if r.ratio is None else f'{r.ratio:.2f}'} | {_ms(r.budget_ms)} | {mark} |"
         )
     lines.append("")
     lines += [f"[{k}] {note}" for k, note in enumerate(notes, start=1)]
     return "\n".join(lines)
 
 
+def format_timing(t: Timing | None) -> str:
+    """ "median (low–high)" in ms, or "—"."""
+    if t is None:
+        return "—"
+    return f"{_ms(t.median_ms)} ({_ms(t.low_ms)}–{_ms(t.high_ms)})"
+
+
 def format_scaling(rows: Sequence[Row]) -> str:
     """Our time per stage over the scaling series with the fitted growth exponent in tets."""
     series: dict[str, list[Row]] = {}
     for r in rows:
-        series.setdefault(f"{r.stage}: {r.what}", []).append(r)
+        series.setdefault(f"{r.stage}: {r.what}, {r.threads} thread(s)", []).append(r)
     sizes = sorted({r.tets for r in rows if r.tets is not None})
     header = " | ".join(f"{n} tets" for n in sizes)
     lines = [f"| stage | {header} | exponent |", "|---|" + "---:|" * (len(sizes) + 1)]
