@@ -8,6 +8,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from medic.assist import add_arguments as add_assist_arguments
+from medic.assist import run as run_assist
 from medic.psm.replay import add_arguments as add_replay_arguments
 from medic.psm.replay import run as run_replay
 
@@ -66,6 +68,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=_thread_counts(f"1,{os.cpu_count() or 1}"),
         help="comma-separated thread counts, one child process each (default: 1 and all cores)",
     )
+    assist = commands.add_parser(
+        "assist", help="one request on a set-up given by files: dVRK, frames, calibrations"
+    )
+    add_assist_arguments(assist)
     replay = commands.add_parser(
         "replay", help="re-drive a SimulatedPSM from a PSM log and report divergence"
     )
@@ -112,6 +118,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         write_bench(
             quick=args.quick, repeats=args.repeats, json_path=args.json, threads=args.threads
         )
+    elif args.command == "assist":
+        return run_assist(args)
     elif args.command == "replay":
         return run_replay(args)
     return 0

@@ -5,7 +5,13 @@ Images are numpy uint8 (H, W, 3) RGB; sizes are (width, height); lengths are met
 4×4 arrays named by their frames (``world_from_left``).
 """
 
-from medic.perception.calibration import StereoCalibration, read_calibration, write_calibration
+from medic.perception.calibration import (
+    StereoCalibration,
+    read_calibration,
+    read_hand_eye,
+    write_calibration,
+    write_hand_eye,
+)
 from medic.perception.cloud import voxel_downsample
 from medic.perception.matching import DisparityMatcher, SGBMMatcher, SGBMParams
 from medic.perception.segmentation import (
@@ -36,9 +42,11 @@ __all__ = [
     "TissueParams",
     "check_mask",
     "read_calibration",
+    "read_hand_eye",
     "segment_marker",
     "segment_tissue",
     "segment_tool",
     "voxel_downsample",
     "write_calibration",
+    "write_hand_eye",
 ]

@@ -24,7 +24,13 @@ from numpy.typing import ArrayLike
 
 from medic._core import GeometryError, ParameterError
 
-__all__ = ["StereoCalibration", "read_calibration", "write_calibration"]
+__all__ = [
+    "StereoCalibration",
+    "read_calibration",
+    "read_hand_eye",
+    "write_calibration",
+    "write_hand_eye",
+]
 
 _DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
 _ALIASES = {
@@ -100,19 +106,73 @@ def read_calibration(path: str | os.PathLike[str]) -> StereoCalibration:
             for bad values (see :meth:`StereoCalibration.create`).
     """
     name = os.fspath(path)
+    return _from_mapping(_read_mapping(name, "calibration"), name)
+
+
+def read_hand_eye(path: str | os.PathLike[str]) -> np.ndarray:
+    """Reads the hand–eye calibration: the 4×4 rigid pose ``base_from_camera`` (m) of the left
+    camera's frame in the arm's base frame, under that key, from ``.json`` or anything OpenCV's
+    FileStorage reads.
+
+    Raises:
+        OSError: the file does not exist.
+        ParameterError: it cannot be parsed or has no ``base_from_camera``.
+        GeometryError: the pose is not a 4×4 rigid transform.
+    """
+    name = os.fspath(path)
+    data = _read_mapping(name, "hand-eye")
+    if "base_from_camera" not in data:
+        raise ParameterError(f"hand-eye file {name!r} has no base_from_camera")
+    return _rigid("base_from_camera", data["base_from_camera"])
+
+
+def write_hand_eye(path: str | os.PathLike[str], base_from_camera: ArrayLike) -> None:
+    """Writes ``base_from_camera`` (4×4, m) as :func:`read_hand_eye` reads it.
+
+    Raises:
+        GeometryError: not a rigid transform. ParameterError: an unknown extension.
+    """
+    _write_mapping(
+        os.fspath(path), {"base_from_camera": _rigid("base_from_camera", base_from_camera)}
+    )
+
+
+def _read_mapping(name: str, what: str) -> dict[str, Any]:
+    """The keys of a JSON object or an OpenCV FileStorage file."""
     if not os.path.isfile(name):
-        raise FileNotFoundError(f"no calibration file {name!r}")
+        raise FileNotFoundError(f"no {what} file {name!r}")
+    if not name.lower().endswith(".json"):
+        return _read_file_storage(name, what)
+    try:
+        with open(name, encoding="utf-8") as handle:
+            data = json.load(handle)
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ParameterError(f"cannot parse {what} file {name!r}: {error}") from error
+    if not isinstance(data, dict):
+        raise ParameterError(f"{what} file {name!r} must hold a JSON object")
+    return data
+
+
+def _write_mapping(
+    name: str, arrays: dict[str, np.ndarray], integers: dict[str, int] | None = None
+) -> None:
+    """``arrays`` (and ``integers``) as a JSON object or through OpenCV's FileStorage."""
+    integers = integers or {}
     if name.lower().endswith(".json"):
-        try:
-            with open(name, encoding="utf-8") as handle:
-                data = json.load(handle)
-        except (json.JSONDecodeError, UnicodeDecodeError) as error:
-            raise ParameterError(f"cannot parse calibration file {name!r}: {error}") from error
-        if not isinstance(data, dict):
-            raise ParameterError(f"calibration file {name!r} must hold a JSON object")
-    else:
-        data = _read_file_storage(name)
-    return _from_mapping(data, name)
+        data: dict[str, Any] = {key: value.tolist() for key, value in arrays.items()}
+        with open(name, "w", encoding="utf-8") as handle:
+            json.dump({**data, **integers}, handle, indent=2)
+        return
+    if not name.lower().endswith((".yaml", ".yml", ".xml")):
+        raise ParameterError(f"unknown file extension (.json, .yaml, .yml, .xml): {name!r}")
+    storage = cv2.FileStorage(name, cv2.FILE_STORAGE_WRITE)
+    try:
+        for key, value in arrays.items():
+            storage.write(key, value.reshape(1, -1) if value.ndim == 1 else value)
+        for key, number in integers.items():
+            storage.write(key, int(number))
+    finally:
+        storage.release()
 
 
 def write_calibration(path: str | os.PathLike[str], calibration: StereoCalibration) -> None:
@@ -122,7 +182,6 @@ def write_calibration(path: str | os.PathLike[str], calibration: StereoCalibrati
     Raises:
         ParameterError: another extension.
     """
-    name = os.fspath(path)
     arrays = {
         "K1": calibration.K1,
         "D1": calibration.D1,
@@ -134,32 +193,17 @@ def write_calibration(path: str | os.PathLike[str], calibration: StereoCalibrati
         "depth_range": np.asarray(calibration.depth_range, dtype=np.float64),
     }
     width, height = calibration.size
-    if name.lower().endswith(".json"):
-        data: dict[str, Any] = {key: value.tolist() for key, value in arrays.items()}
-        data["size"] = [width, height]
-        with open(name, "w", encoding="utf-8") as handle:
-            json.dump(data, handle, indent=2)
-        return
-    if not name.lower().endswith((".yaml", ".yml", ".xml")):
-        raise ParameterError(f"unknown calibration file extension: {name!r}")
-    storage = cv2.FileStorage(name, cv2.FILE_STORAGE_WRITE)
-    try:
-        for key, value in arrays.items():
-            storage.write(key, value.reshape(1, -1) if value.ndim == 1 else value)
-        storage.write("image_width", int(width))
-        storage.write("image_height", int(height))
-    finally:
-        storage.release()
+    _write_mapping(os.fspath(path), arrays, {"image_width": width, "image_height": height})
 
 
-def _read_file_storage(name: str) -> dict[str, Any]:
+def _read_file_storage(name: str, what: str) -> dict[str, Any]:
     try:
         storage = cv2.FileStorage(name, cv2.FILE_STORAGE_READ)
     except cv2.error as error:
-        raise ParameterError(f"cannot parse calibration file {name!r}: {error}") from error
+        raise ParameterError(f"cannot parse {what} file {name!r}: {error}") from error
     try:
         if not storage.isOpened():
-            raise ParameterError(f"cannot parse calibration file {name!r}")
+            raise ParameterError(f"cannot parse {what} file {name!r}")
         root = storage.root()
         return {key: _node_value(root.getNode(key)) for key in root.keys()}
     finally:
