@@ -35,6 +35,7 @@ from medic.assistant import Assistant, AssistantParams
 from medic.frames import FolderFrames, FrameSource, VideoFrames, WorldFrames
 from medic.perception import StereoCamera, read_hand_eye, write_hand_eye
 from medic.psm import CommandStream, Recorder, SafetyLimits, invert_pose
+from medic.recording import RerunRecording
 
 __all__ = [
     "add_arguments",
@@ -62,6 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", type=Path, help="a scene file whose [params] to use")
     parser.add_argument("--simulate", type=Path, metavar="SCENE", help="the simulated world")
     parser.add_argument("--seed", type=int, default=0, help="the simulated world's seed")
+    parser.add_argument("--rerun", type=Path, default=None, help="also record it to this .rrd")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -69,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     from medic.scene import load_scene
 
     if args.simulate is not None:
-        result = simulate(load_scene(args.simulate), seed=args.seed, out=args.out)
+        result = simulate(load_scene(args.simulate), seed=args.seed, out=args.out, rerun=args.rerun)
     else:
         missing = [f"--{n}" for n in ("calibration", "hand_eye") if getattr(args, n) is None]
         if missing or (args.frames is None) == (args.video is None):
@@ -93,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
             targets=args.targets,
             params=params,
             out=args.out,
+            rerun=args.rerun,
         )
     print(json.dumps({k: v for k, v in result.items() if k != "records"}, indent=2))
     return 0
@@ -131,26 +134,39 @@ def assist_from_files(
     targets: Path | None,
     params: AssistantParams,
     out: Path,
+    rerun: Path | None = None,
 ) -> dict[str, Any]:
-    """One request (module docstring) up to the end of the servoing; returns the result, whose
-    ``first_left`` and ``final_left`` are the first and the final left images (not saved)."""
+    """One request (module docstring) up to the end of the servoing (every frame recorded to
+    ``rerun`` when given); returns the result, whose ``first_left`` and ``final_left`` are the
+    first and the final left images (not saved)."""
     stereo = StereoCamera.from_file(calibration)
     base_from_world = read_hand_eye(hand_eye) @ invert_pose(stereo.calibration.world_from_left)
     out.mkdir(parents=True, exist_ok=True)
     recorder = Recorder(out / "psm.jsonl")
     stream = make_stream(base_from_world, recorder, SafetyLimits(max_step=params.max_step))
+    recording = None if rerun is None else RerunRecording(rerun)
     try:
         assistant = Assistant(stream, stereo, params=params)
         left, right = frames.frame()
         first = left
         pixels = read_targets(targets) if targets is not None else click_targets(left)
         selection = assistant.request(left, right, *pixels)
+        if recording is not None:
+            recording.request(assistant)
+            recording.frame(assistant, left, right)
         assistant.approach()
         while not assistant.done:
-            assistant.step(*frames.frame())
-        final, _ = frames.frame()
+            left, right = frames.frame()
+            assistant.step(left, right)
+            if recording is not None:
+                recording.frame(assistant, left, right)
+        final, right = frames.frame()
+        if recording is not None:
+            recording.frame(assistant, final, right)
     finally:
         stream.close()
+        if recording is not None:
+            recording.close()
     records = [r.to_dict() for r in assistant.records]
     (out / "records.json").write_text(json.dumps(records, indent=1))
     result = {
@@ -166,7 +182,7 @@ def assist_from_files(
     return {**result, "first_left": first, "final_left": final, "records": records}
 
 
-def simulate(scene: Any, *, seed: int, out: Path) -> dict[str, Any]:
+def simulate(scene: Any, *, seed: int, out: Path, rerun: Path | None = None) -> dict[str, Any]:
     """``medic assist --simulate``: the world of ``scene`` and ``seed`` writes the set-up's files
     into ``out/setup`` and its frames into ``out/frames``, then :func:`assist_from_files` runs on
     them; the result adds ρ (as ``medic run`` measures it)."""
@@ -194,6 +210,7 @@ def simulate(scene: Any, *, seed: int, out: Path) -> dict[str, Any]:
         targets=setup / "targets.json",
         params=AssistantParams.from_scene(scene),
         out=out,
+        rerun=rerun,
     )
     initial = world.marker_pixels(result["first_left"])
     result["rho"] = world.marker_pixels(result["final_left"]) / initial if initial else None

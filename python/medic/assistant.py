@@ -270,6 +270,9 @@ class Assistant:
         self.records: list[StepRecord] = []
         self.status = "idle"
         """"idle", "requested", "in contact", then the final status of :meth:`step`."""
+        self.cloud: np.ndarray | None = None
+        """The last control iteration's downsampled point cloud (P, 3) m, world frame
+        (registration's input); None before the first."""
         self._controller: Controller | None = None
 
     # -- request (Alg. 1 lines 1–5) ------------------------------------------------------------
@@ -593,6 +596,7 @@ class Assistant:
             mask = self.segmenter.tissue(left)
             points = self._finite_cloud(self.stereo.point_cloud(left, right, mask), record)
             points = voxel_downsample(points, p.registration_voxel)
+            self.cloud = points
         with _timed(timings, "visibility"):
             self.scene.update(self.x)
             visible = self.scene.visible_faces(self.camera, mask=mask, stride=p.visibility_stride)

@@ -21,10 +21,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     demo = commands.add_parser("demo", help="Algorithm 1 on the built-in P1 phantom")
     demo.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
     demo.add_argument("--seed", type=int, default=0, help="the world's seed")
+    demo.add_argument("--rerun", type=Path, default=None, help="also record it to this .rrd")
     run = commands.add_parser("run", help="one trial of a scene file's method")
     run.add_argument("scene", type=Path, help="scene TOML (e.g. scenes/p1.toml)")
     run.add_argument("--out", type=Path, required=True, help="output folder")
     run.add_argument("--seed", type=int, default=0, help="the world's seed")
+    run.add_argument("--rerun", type=Path, default=None, help="also record it to this .rrd")
     session = commands.add_parser("session", help="consecutive requests on one tissue")
     session.add_argument("scene", type=Path, help="scene TOML with [session] targets")
     session.add_argument("--requests", type=int, default=3, help="how many requests (K)")
@@ -81,13 +83,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "demo":
         from medic.demo import run_demo
 
-        run_demo(args.out, seed=args.seed)
+        run_demo(args.out, seed=args.seed, rerun=args.rerun)
     elif args.command == "run":
         from medic.demo import summary
         from medic.scene import load_scene
         from medic.trial import run_trial
 
-        result = run_trial(load_scene(args.scene), seed=args.seed, out=args.out)
+        result = run_trial(load_scene(args.scene), seed=args.seed, out=args.out, rerun=args.rerun)
         print(summary(result))
     elif args.command == "session":
         from medic.demo import summary

@@ -30,9 +30,10 @@ def builtin_scene(name: str = "p1") -> Scene:
     )
 
 
-def run_demo(out: Path, *, seed: int = 0) -> dict[str, Any]:
-    """Runs P1 with the full method, writes the report into ``out``, prints a summary."""
-    result = run_trial(builtin_scene("p1"), seed=seed, out=out)
+def run_demo(out: Path, *, seed: int = 0, rerun: Path | None = None) -> dict[str, Any]:
+    """Runs P1 with the full method, writes the report into ``out`` (and a rerun recording to
+    ``rerun``), prints a summary."""
+    result = run_trial(builtin_scene("p1"), seed=seed, out=out, rerun=rerun)
     print(summary(result))
     print(f"wrote {out}/result.json, before.png, after.png, aps_heatmap.png, curves.png")
     return result

@@ -22,6 +22,7 @@ from medic._core import MedicError, ParameterError
 from medic.assistant import Assistant, AssistantParams, StepRecord
 from medic.baselines import HingePlan, default_fixed_point
 from medic.psm import Recorder, SafetyLimits
+from medic.recording import RerunRecording
 from medic.scene import Scene
 from medic.world import PhantomWorld
 
@@ -38,13 +39,21 @@ HINGE_ANGLE_DEG = 45.0
 """Total opening of the ``hinge`` baseline (paper §V-A)."""
 
 
-def run_trial(scene: Scene, *, seed: int = 0, out: Path | None = None) -> dict[str, Any]:
+def run_trial(
+    scene: Scene, *, seed: int = 0, out: Path | None = None, rerun: Path | None = None
+) -> dict[str, Any]:
     """Runs ``scene`` with its method and ``seed``; returns the result (and writes
-    ``result.json``, the PSM log and the figures into ``out`` when given)."""
+    ``result.json``, the PSM log and the figures into ``out`` when given, and a rerun recording
+    of every frame to ``rerun``)."""
     world, assistant = _set_up(scene, seed, out)
     q = np.array([scene.dissection.q1, scene.dissection.q2])
-    result = assist(world, assistant, scene, q, out)
-    assistant.stream.close()
+    recording = None if rerun is None else RerunRecording(rerun)
+    try:
+        result = assist(world, assistant, scene, q, out, recording)
+    finally:
+        assistant.stream.close()
+        if recording is not None:
+            recording.close()
     return result
 
 
@@ -104,18 +113,32 @@ def _set_up(scene: Scene, seed: int, out: Path | None) -> tuple[PhantomWorld, As
 
 
 def assist(
-    world: PhantomWorld, assistant: Assistant, scene: Scene, q: np.ndarray, out: Path | None
+    world: PhantomWorld,
+    assistant: Assistant,
+    scene: Scene,
+    q: np.ndarray,
+    out: Path | None,
+    recording: RerunRecording | None = None,
 ) -> dict[str, Any]:
     """One request for the target ``q`` (2, 3) m with the scene's method, from the first frame
-    to the final one; returns its result (and writes it into ``out``)."""
+    to the final one; returns its result (and writes it into ``out``, and every frame into
+    ``recording``)."""
     method, params = scene.method.name, assistant.params
     stream = assistant.stream
     events_start = len(world.events)
+
+    def log(left: np.ndarray, right: np.ndarray) -> None:
+        if recording is not None:
+            recording.frame(assistant, left, right)
+
     left, right = world.frame()
     first = left
     marker_initial = world.marker_pixels(left)
     pixels = world.left_camera.project(q)[:, ::-1]  # (row, column): what the surgeon draws
     selection = assistant.request(left, right, pixels[0], pixels[1])
+    if recording is not None:
+        recording.request(assistant)
+    log(left, right)
     assistant.approach()
     events_seen = len(world.events)
     if method == "hinge":
@@ -123,12 +146,14 @@ def assist(
         for k in range(1, params.steps + 1):
             stream.step(assistant.inside_friction_cone(plan.displacement(k)))
             left, right = world.frame()
+            log(left, right)
         assistant.status = "out of steps"
     else:
         while True:
             while not assistant.done:
                 left, right = world.frame()
                 record = assistant.step(left, right)
+                log(left, right)
                 record.events.extend(world.events[events_seen:])
                 events_seen = len(world.events)
             if not (method == "medic-regrasp" and _can_regrasp(assistant, params)):
@@ -143,6 +168,7 @@ def assist(
                 )
                 break
     left, right = world.frame()
+    log(left, right)
     marker_final = world.marker_pixels(left)
     valid = marker_initial >= MIN_MARKER_PIXELS
     rho = marker_final / marker_initial if marker_initial else float("nan")
