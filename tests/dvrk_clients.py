@@ -85,6 +85,15 @@ _SHARED_SIGNATURES = {
     "ral.spin": (),
     "ral.create_child": (("child_namespace", _NO_DEFAULT),),
     "ral.check_connections": (("timeout_seconds", 5.0), ("check_children", True)),
+    "ral.subscriber": (
+        ("topic", _NO_DEFAULT),
+        ("msg_type", _NO_DEFAULT),
+        ("callback", _NO_DEFAULT),
+        ("queue_size", 10),
+        ("latch", False),
+        ("args", _NO_DEFAULT),
+        ("kwargs", _NO_DEFAULT),
+    ),
 }
 """What both generations take alike."""
 
@@ -121,6 +130,7 @@ class Ral:
         self.ros2 = ros2
         self.spun = False
         self.connected = True
+        self.subscriptions: list[tuple[str, Any, Any]] = []
 
     def now(self) -> float:
         return EPOCH + self.t
@@ -133,6 +143,18 @@ class Ral:
 
     def create_child(self, child_namespace):
         return self
+
+    def subscriber(self, topic, msg_type, callback, queue_size=10, latch=False, *args, **kwargs):
+        """Keeps the subscription; :meth:`publish` delivers to it (once spun, on ROS 2)."""
+        self.subscriptions.append((topic, msg_type, callback))
+        return topic
+
+    def publish(self, topic, message):
+        """``message`` to the subscribers of ``topic``, as the ROS client would call them."""
+        if self.receiving:
+            for subscribed, _, callback in self.subscriptions:
+                if subscribed == topic:
+                    callback(message)
 
     def check_connections(self, timeout_seconds=5.0, check_children=True):
         if not self.connected or (self.ros2 and not self.spun):

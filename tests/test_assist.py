@@ -80,7 +80,7 @@ def test_clicking_without_a_gui_names_the_alternative():
 def test_the_real_set_up_needs_its_files(tmp_path):
     with pytest.raises(ParameterError, match="--calibration, --hand-eye"):
         main(["assist", "--out", str(tmp_path), "--frames", str(tmp_path)])
-    with pytest.raises(ParameterError, match="--frames or --video"):
+    with pytest.raises(ParameterError, match="exactly one of --frames, --video or --ros"):
         main(["assist", "--out", str(tmp_path), "--calibration", "c.yaml", "--hand-eye", "h.yaml"])
 
 
@@ -88,7 +88,7 @@ def test_the_real_set_up_needs_its_files(tmp_path):
 def test_the_real_set_up_streams_to_a_dvrk_arm_through_crtk(profile, monkeypatch, tmp_path):
     from dvrk_clients import frame, modules
 
-    from medic.assist import dvrk_stream
+    from medic.assist import SharedRal, dvrk_stream
     from medic.psm import DvrkPSM, Recorder, SafetyLimits
 
     crtk, dvrk = modules(profile, frame(np.eye(4)))
@@ -96,14 +96,19 @@ def test_the_real_set_up_streams_to_a_dvrk_arm_through_crtk(profile, monkeypatch
     monkeypatch.setitem(sys.modules, "dvrk", dvrk)
     base_from_world = np.eye(4)
     base_from_world[:3, 3] = [0.01, 0.02, 0.03]
-    stream = dvrk_stream("PSM2")(base_from_world, Recorder(tmp_path / "psm.jsonl"), SafetyLimits())
+    ral = SharedRal()
+    stream = dvrk_stream("PSM2", ral)(
+        base_from_world, Recorder(tmp_path / "psm.jsonl"), SafetyLimits()
+    )
     assert isinstance(stream.psm, DvrkPSM) and stream.psm.arm == "PSM2"
-    assert stream.psm.ral.spun  # and its connections were checked
+    assert stream.psm.ral is ral() and stream.psm.ral.spun  # and its connections were checked
     np.testing.assert_array_equal(stream.base_from_world, base_from_world)
     monkeypatch.delitem(sys.modules, "crtk")
     monkeypatch.setattr("builtins.__import__", _refusing("crtk"))
     with pytest.raises(RobotError, match="needs crtk"):
-        dvrk_stream("PSM2")(base_from_world, Recorder(tmp_path / "b.jsonl"), SafetyLimits())
+        dvrk_stream("PSM2", SharedRal())(
+            base_from_world, Recorder(tmp_path / "b.jsonl"), SafetyLimits()
+        )
 
 
 def _refusing(name):

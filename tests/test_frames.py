@@ -1,15 +1,24 @@
-"""medic.frames: stereo pairs from a folder of PNGs (written live or recorded) and from video
-files, read back as they were written."""
+"""medic.frames: stereo pairs from a folder of PNGs (written live or recorded), from video
+files and from ROS image topics (through the fake crtk ral of tests/dvrk_clients.py, which takes
+the real ``ral.subscriber`` signature), read back as they were written."""
 
 import threading
 import time
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
 import pytest
 
 from medic import ParameterError, PerceptionError
-from medic.frames import FolderFrames, VideoFrames, pair_paths, write_pair
+from medic.frames import (
+    FolderFrames,
+    RosFrames,
+    VideoFrames,
+    image_from_message,
+    pair_paths,
+    write_pair,
+)
 
 
 def pair(k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -79,3 +88,64 @@ def test_videos_give_one_frame_of_each_per_call(tmp_path):
     frames.close()
     with pytest.raises(PerceptionError, match="cannot open"):
         VideoFrames(tmp_path / "none.avi", paths[1])
+
+
+class Image:
+    """A ``sensor_msgs/Image`` as the ROS clients deliver it."""
+
+    def __init__(self, image: np.ndarray, stamp: float, encoding: str = "rgb8", pad: int = 0):
+        self.header = SimpleNamespace(stamp=stamp)
+        self.height, self.width = image.shape[:2]
+        channels = 1 if image.ndim == 2 else image.shape[2]
+        self.step = self.width * channels + pad
+        rows = image.reshape(self.height, -1)
+        self.data = np.hstack([rows, np.zeros((self.height, pad), np.uint8)]).tobytes()
+        self.encoding = encoding
+
+
+@pytest.mark.parametrize("ros2", [False, True])
+def test_ros_topics_give_pairs_matched_by_stamp(ros2):
+    from dvrk_clients import Ral
+
+    ral = Ral(ros2=ros2)
+    frames = RosFrames(ral, "/left/image", "/right/image", image_type=Image, timeout=0.05)
+    assert [(t, m) for t, m, _ in ral.subscriptions] == [
+        ("/left/image", Image),
+        ("/right/image", Image),
+    ]
+    assert ral.spun  # ROS 2 delivers nothing before
+    (left, right), other = pair(1), pair(2)
+    ral.publish("/left/image", Image(left, 10.0))
+    with pytest.raises(PerceptionError, match="no new stereo pair"):
+        frames.frame()  # one eye only
+    ral.publish("/right/image", Image(cv2.cvtColor(right, cv2.COLOR_RGB2BGR), 10.001, "bgr8"))
+    got = frames.frame()
+    assert np.array_equal(got[0], left) and np.array_equal(got[1], right)
+    with pytest.raises(PerceptionError):
+        frames.frame()  # the same pair is not handed out twice
+    ral.publish("/left/image", Image(other[0], 10.1))
+    ral.publish("/right/image", Image(other[1], 10.2))  # 0.1 s apart: not a pair
+    with pytest.raises(PerceptionError):
+        frames.frame()
+    ral.publish("/left/image", Image(other[0], 10.2))
+    assert np.array_equal(frames.frame()[1], other[1])
+
+
+def test_ros_images_convert_from_each_encoding():
+    rgb = pair(3)[0]
+    gray = rgb[..., 0].copy()
+    cases = [
+        (rgb, "rgb8", rgb),
+        (cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), "bgr8", rgb),
+        (cv2.cvtColor(rgb, cv2.COLOR_RGB2RGBA), "rgba8", rgb),
+        (cv2.cvtColor(rgb, cv2.COLOR_RGB2BGRA), "bgra8", rgb),
+        (gray, "mono8", np.repeat(gray[..., None], 3, axis=2)),
+    ]
+    for data, encoding, expected in cases:
+        assert np.array_equal(image_from_message(Image(data, 1.0, encoding, pad=4)), expected)
+    with pytest.raises(PerceptionError, match="encoding"):
+        image_from_message(Image(rgb, 1.0, "16UC1"))
+    short = Image(rgb, 1.0)
+    short.data = short.data[:-1]
+    with pytest.raises(PerceptionError, match="rows of at least"):
+        image_from_message(short)

@@ -1,8 +1,8 @@
 """``medic assist``: one request on a set-up described by files, without writing code.
 
-On the real set-up the stereo pairs come from a :mod:`medic.frames` source (a folder of PNG pairs,
-written live by the camera or recorded, or two video files), the arm is a dVRK PSM
-(:class:`medic.psm.DvrkPSM` through crtk), and the set-up is three files:
+On the real set-up the stereo pairs come from a :mod:`medic.frames` source (a folder of PNG
+pairs, written live by the camera or recorded, two video files, or two ROS image topics), the
+arm is a dVRK PSM (:class:`medic.psm.DvrkPSM` through crtk), and the set-up is three files:
 
 * ``--calibration``: the stereo calibration (:mod:`medic.perception.calibration`), whose
   ``world_from_left`` places the left camera in a world frame with z up from the table;
@@ -32,7 +32,7 @@ import numpy as np
 
 from medic._core import ParameterError, PerceptionError, RobotError
 from medic.assistant import Assistant, AssistantParams
-from medic.frames import FolderFrames, FrameSource, VideoFrames, WorldFrames
+from medic.frames import FolderFrames, FrameSource, RosFrames, VideoFrames, WorldFrames
 from medic.perception import StereoCamera, read_hand_eye, write_hand_eye
 from medic.psm import CommandStream, Recorder, SafetyLimits, invert_pose
 from medic.recording import RerunRecording
@@ -40,7 +40,9 @@ from medic.recording import RerunRecording
 __all__ = [
     "add_arguments",
     "assist_from_files",
+    "SharedRal",
     "click_targets",
+    "dvrk_stream",
     "read_targets",
     "run",
     "simulate",
@@ -59,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--targets", type=Path, help="the two target pixels (.json)")
     parser.add_argument("--frames", type=Path, help="folder of left_/right_NNNNNN.png pairs")
     parser.add_argument("--video", type=Path, nargs=2, metavar=("LEFT", "RIGHT"))
+    parser.add_argument(
+        "--ros", nargs=2, metavar=("LEFT_TOPIC", "RIGHT_TOPIC"), help="ROS image topics"
+    )
     parser.add_argument("--arm", default="PSM1", help="dVRK arm name (default PSM1)")
     parser.add_argument("--scene", type=Path, help="a scene file whose [params] to use")
     parser.add_argument("--simulate", type=Path, metavar="SCENE", help="the simulated world")
@@ -74,21 +79,28 @@ def run(args: argparse.Namespace) -> int:
         result = simulate(load_scene(args.simulate), seed=args.seed, out=args.out, rerun=args.rerun)
     else:
         missing = [f"--{n}" for n in ("calibration", "hand_eye") if getattr(args, n) is None]
-        if missing or (args.frames is None) == (args.video is None):
+        sources = [s for s in (args.frames, args.video, args.ros) if s is not None]
+        if missing or len(sources) != 1:
             raise ParameterError(
-                "medic assist needs --calibration, --hand-eye and one of --frames / --video "
-                f"(or --simulate SCENE); missing {', '.join(missing) or '--frames or --video'}"
+                "medic assist needs --calibration, --hand-eye and one of --frames / --video / "
+                "--ros (or --simulate SCENE); missing "
+                f"{', '.join(missing) or 'exactly one of --frames, --video or --ros'}"
             )
-        frames: FrameSource = (
-            FolderFrames(args.frames) if args.frames is not None else VideoFrames(*args.video)
-        )
+        ral = SharedRal()
+        frames: FrameSource
+        if args.frames is not None:
+            frames = FolderFrames(args.frames)
+        elif args.video is not None:
+            frames = VideoFrames(*args.video)
+        else:
+            frames = RosFrames(ral(), *args.ros)
         params = (
             AssistantParams()
             if args.scene is None
             else AssistantParams.from_scene(load_scene(args.scene))
         )
         result = assist_from_files(
-            dvrk_stream(args.arm),
+            dvrk_stream(args.arm, ral),
             frames,
             calibration=args.calibration,
             hand_eye=args.hand_eye,
@@ -101,25 +113,39 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def dvrk_stream(arm: str) -> StreamFactory:
-    """The command stream to the dVRK arm ``arm`` through crtk's ROS abstraction layer.
+class SharedRal:
+    """crtk's ROS abstraction layer for the node ``medic_assist``, made on the first call and
+    shared by the arm and the image topics.
 
     Raises:
-        RobotError: crtk is not installed (and as :class:`medic.psm.DvrkPSM`).
+        RobotError: crtk is not installed.
     """
+
+    def __init__(self) -> None:
+        self._ral: Any = None
+
+    def __call__(self) -> Any:
+        if self._ral is None:
+            try:
+                import crtk
+            except ImportError as error:
+                raise RobotError(
+                    "the dVRK needs crtk and dvrk (crtk_python_client, dvrk_python)"
+                ) from error
+            self._ral = crtk.ral("medic_assist")
+        return self._ral
+
+
+def dvrk_stream(arm: str, ral: Callable[[], Any]) -> StreamFactory:
+    """The command stream to the dVRK arm ``arm`` through crtk's ROS abstraction layer
+    ``ral()`` (and as :class:`medic.psm.DvrkPSM` raises)."""
 
     def make(
         base_from_world: np.ndarray, recorder: Recorder, limits: SafetyLimits
     ) -> CommandStream:
         from medic.psm import DvrkPSM
 
-        try:
-            import crtk
-        except ImportError as error:
-            raise RobotError(
-                "the dVRK needs crtk and dvrk (crtk_python_client, dvrk_python)"
-            ) from error
-        psm = DvrkPSM(crtk.ral("medic_assist"), arm)
+        psm = DvrkPSM(ral(), arm)
         return CommandStream(psm, limits=limits, base_from_world=base_from_world, recorder=recorder)
 
     return make

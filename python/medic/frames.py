@@ -7,6 +7,8 @@ time it is asked, or raises :class:`medic.PerceptionError`. Two read recorded or
   read in index order; a pair not there yet is waited for (a camera writing the folder live),
   up to ``timeout`` seconds.
 * :class:`VideoFrames`: a left and a right video file, one frame of each per call.
+* :class:`RosFrames`: two ROS image topics (``sensor_msgs/Image``), subscribed through crtk's
+  ROS abstraction layer (``ral.subscriber``; ROS 1 and 2 alike), paired by their stamps.
 
 :class:`WorldFrames` drives the simulated world through the same folder: each call renders the
 next frame of a :class:`medic.world.PhantomWorld`, writes it with :func:`write_pair` and returns
@@ -16,6 +18,8 @@ takes (PNG is lossless: the pixels are the world's).
 
 from __future__ import annotations
 
+import importlib
+import threading
 import time
 from pathlib import Path
 from typing import Any, Protocol
@@ -25,7 +29,16 @@ import numpy as np
 
 from medic._core import ParameterError, PerceptionError
 
-__all__ = ["FolderFrames", "FrameSource", "VideoFrames", "WorldFrames", "pair_paths", "write_pair"]
+__all__ = [
+    "FolderFrames",
+    "FrameSource",
+    "RosFrames",
+    "VideoFrames",
+    "WorldFrames",
+    "image_from_message",
+    "pair_paths",
+    "write_pair",
+]
 
 
 class FrameSource(Protocol):
@@ -122,6 +135,106 @@ class VideoFrames:
     def close(self) -> None:
         for capture in self.captures:
             capture.release()
+
+
+class RosFrames:
+    """Stereo pairs from two ROS image topics through crtk's ROS abstraction layer.
+
+    Args:
+        ral: ``crtk.ral("node_name")`` (it is spun here: ROS 2 delivers nothing before).
+        left_topic, right_topic: the ``sensor_msgs/Image`` topics of the two eyes.
+        image_type: the message class (default ``sensor_msgs.msg.Image``, imported here).
+        timeout: how long (s) :meth:`frame` waits for a new pair.
+        max_skew: the largest difference (s) between the two images' stamps in a pair.
+
+    Raises:
+        PerceptionError: no ``sensor_msgs`` (ROS is not sourced) and no ``image_type``.
+    """
+
+    def __init__(
+        self,
+        ral: Any,
+        left_topic: str,
+        right_topic: str,
+        *,
+        image_type: Any = None,
+        timeout: float = 1.0,
+        max_skew: float = 0.02,
+    ) -> None:
+        if image_type is None:
+            try:
+                image_type = importlib.import_module("sensor_msgs.msg").Image
+            except ImportError as error:
+                raise PerceptionError(
+                    "ROS image topics need sensor_msgs (source a ROS workspace)"
+                ) from error
+        self.ral = ral
+        self.timeout = float(timeout)
+        self.max_skew = float(max_skew)
+        self._latest: list[Any] = [None, None]
+        self._used = -np.inf
+        self._arrived = threading.Condition()
+        for side, topic in enumerate((left_topic, right_topic)):
+            ral.subscriber(topic, image_type, self._receiver(side), queue_size=1)
+        ral.spin()
+
+    def _receiver(self, side: int) -> Any:
+        def receive(message: Any) -> None:
+            with self._arrived:
+                self._latest[side] = message
+                self._arrived.notify_all()
+
+        return receive
+
+    def _stamp(self, message: Any) -> float:
+        return float(self.ral.to_sec(message.header.stamp))
+
+    def _pair(self) -> tuple[Any, Any] | None:
+        left, right = self._latest
+        if left is None or right is None:
+            return None
+        t_left, t_right = self._stamp(left), self._stamp(right)
+        if min(t_left, t_right) <= self._used or abs(t_left - t_right) > self.max_skew:
+            return None
+        return left, right
+
+    def frame(self) -> tuple[np.ndarray, np.ndarray]:
+        with self._arrived:
+            if not self._arrived.wait_for(self._pair, timeout=self.timeout):
+                raise PerceptionError(
+                    f"no new stereo pair (stamps within {self.max_skew:g} s) after "
+                    f"{self.timeout:g} s"
+                )
+            left, right = self._pair()  # type: ignore[misc]
+            self._used = max(self._stamp(left), self._stamp(right))
+        return image_from_message(left), image_from_message(right)
+
+
+_ENCODINGS = {"rgb8": (3, None), "bgr8": (3, cv2.COLOR_BGR2RGB), "rgba8": (4, cv2.COLOR_RGBA2RGB)}
+_ENCODINGS |= {"bgra8": (4, cv2.COLOR_BGRA2RGB), "mono8": (1, cv2.COLOR_GRAY2RGB)}
+
+
+def image_from_message(message: Any) -> np.ndarray:
+    """A ``sensor_msgs/Image`` (rgb8, bgr8, rgba8, bgra8 or mono8) as uint8 (H, W, 3) RGB.
+
+    Raises:
+        PerceptionError: another encoding, or data that does not fit its size.
+    """
+    encoding = str(message.encoding)
+    if encoding not in _ENCODINGS:
+        raise PerceptionError(f"image encoding {encoding!r} is not one of {sorted(_ENCODINGS)}")
+    channels, conversion = _ENCODINGS[encoding]
+    height, width, step = int(message.height), int(message.width), int(message.step)
+    data = np.frombuffer(bytes(message.data), dtype=np.uint8)
+    if step < width * channels or data.size != height * step:
+        raise PerceptionError(
+            f"a {width}x{height} {encoding} image needs {height} rows of at least "
+            f"{width * channels} bytes, got {data.size} bytes with step {step}"
+        )
+    image = data.reshape(height, step)[:, : width * channels].reshape(height, width, channels)
+    if conversion is None:
+        return image.copy()
+    return cv2.cvtColor(image, conversion)
 
 
 class WorldFrames:
