@@ -80,8 +80,9 @@ class AssistantParams:
     damping: float = 0.05
     max_step: float = 0.8e-3
     steps: int = 40
-    stall_steps: int = 6
-    """Steps without progress that end the servoing as stalled."""
+    stall_steps: int = 15
+    """Steps without progress that end the servoing as stalled; a push from a flat face spends
+    its first steps pressing into the friction cone before the error falls (docs/decisions.md)."""
     slip_ratio: float = 2.0
     """A registered state whose tangential load on the tool exceeds this multiple of its normal
     load (or that pulls on the tool) cannot hold a pushed contact: the tool slipped or released

@@ -40,7 +40,9 @@ pub struct ControlParams {
     pub max_step: f64,
     /// Converged when the RMS weighted error √(Σ w 𝓔² / Σ w) is at most this (dimensionless).
     pub tolerance: f64,
-    /// Stalled after this many steps without lowering the best RMS error by `stall_ratio`.
+    /// Stalled after this many steps without lowering the best RMS error by `stall_ratio`
+    /// (default 15: a push from a flat face spends its first steps pressing into the friction
+    /// cone before the error falls).
     pub stall_steps: usize,
     /// Relative decrease of the best RMS error that counts as progress.
     pub stall_ratio: f64,
@@ -55,7 +57,7 @@ impl Default for ControlParams {
             damping: 0.05,
             max_step: 0.8e-3,
             tolerance: 0.02,
-            stall_steps: 6,
+            stall_steps: 15,
             stall_ratio: 0.01,
         }
     }
