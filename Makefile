@@ -48,12 +48,14 @@ demo: develop
 	$(BIN)/medic demo --out $(DEMO_OUT)
 
 # Everything the repository ships is compiled: the extension, the core's tests, its criterion
-# benches and the fuzz targets (checked only: running them needs nightly, `make fuzz`).
+# benches and the fuzz targets (checked only: running them needs nightly, `make fuzz`). The bench
+# peers' smoke tests run on their own, verbosely, so the log names each peer that ran.
 test: develop
 	cargo test --release --locked -p medic-core
 	cargo bench --no-run --locked -p medic-core
 	cargo check --locked --manifest-path fuzz/Cargo.toml
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --ignore=tests/test_bench_peers.py
+	$(BIN)/python -m pytest -v tests/test_bench_peers.py
 
 # The same tests against the newest releases of every Python dependency, in their own venv:
 # how a new release's breakage is found on purpose. Refresh the lock with `make lock`.

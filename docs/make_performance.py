@@ -25,8 +25,8 @@ than edit. Every stage runs on the default model phantom (the 45° groove, 5 mm 
 its top pushed 3 mm). Medic and its peer are timed by the same wall clock around the same call
 from Python, called in turn in the same process, at the same thread count: each thread count
 runs in its own process, with rayon's and OpenBLAS's threads set before it starts. A time is
-the median over the repeats, with their range in brackets; ratio = peer median / ours (> 1:
-medic is faster). This VM is shared and its speed drifts: compare ratios, not times across
+the median over the repeats, or, marked "mean", a cost amortized over a push's steps, with
+their range in brackets; ratio = peer / ours (> 1: medic is faster). This VM is shared and its speed drifts: compare ratios, not times across
 runs.
 """
 

@@ -30,14 +30,19 @@ def ms(median, low=None, high=None):
 
 def test_timings_rows_ratio_and_stage_names():
     assert Timing.of([0.003, 0.001, 0.002]) == Timing(2.0, 1.0, 3.0)
+    assert Timing.of([0.001, 0.001, 0.004], "mean") == Timing(2.0, 1.0, 4.0, "mean")
     with pytest.raises(ValueError, match="at least one"):
         Timing.of([])
+    with pytest.raises(ValueError, match="statistic"):
+        Timing.of([0.001], "max")
     row = Row("aps", "m", "all", ms(2.0, 1.5, 3.0), "naive", ms(10.0), tets=10, threads=2)
     assert row.ratio == 5.0 and row.equal_threads
     assert Row("registration", "m", "step", ms(2.0)).ratio is None
     record = row.to_dict()
     assert record["ours_range_ms"] == [1.5, 3.0] and record["peer_ms"] == 10.0
     assert Row.from_dict(record) == row
+    amortized = Row("jacobian", "m", "push", Timing(3.0, 1.0, 9.0, "mean"))
+    assert Row.from_dict(amortized.to_dict()) == amortized
     assert not Row(
         "solve", "m", "x", ms(1.0), "p", ms(1.0), threads=2, peer_threads=1
     ).equal_threads
@@ -137,7 +142,7 @@ def test_table_prints_each_note_as_a_footnote():
         Row("raycast", "m", "frame", ms(2.0, 1.5, 2.5), "Embree", ms(4.0), "same rays"),
         Row("raycast", "m", "frame", ms(1.0), "Embree", ms(4.0), "same rays", threads=2),
         Row("solve", "m", "x", ms(0.5), "Newton", ms(1.0), "one", threads=2, peer_threads=1),
-        Row("aps", "m", "a", ms(1.0)),
+        Row("aps", "m", "a", Timing(1.0, 0.5, 3.0, "mean")),
     ]
     table = format_table(rows)
     assert (
@@ -146,4 +151,5 @@ def test_table_prints_each_note_as_a_footnote():
     )
     assert "| raycast | m | frame | 2 | 1.0 (1.0–1.0) | Embree |" in table
     assert "| solve | m | x | 2 (peer 1) | 0.500 (0.500–0.500) |" in table
+    assert "| aps | m | a | 1 | mean 1.0 (0.500–3.0) |" in table
     assert table.endswith("[1] same rays\n[2] one")

@@ -105,8 +105,8 @@ def write_bench(
     run's stamp to ``json_path`` when given, and returns that record."""
     commit = provenance.commit()
     build = "release, debug assertions and overflow checks on" if DEBUG_ASSERTIONS else "release"
-    print(f"medic bench ({'quick' if quick else 'full'}; threads {', '.join(map(str, threads))};")
-    print(f"core build: {build})")
+    kind = "quick" if quick else "full"
+    print(f"medic bench ({kind}; threads {', '.join(map(str, threads))}; core build: {build})")
     rows: list[Row] = []
     scaling: list[Row] = []
     for k, n in enumerate(threads):
@@ -118,7 +118,7 @@ def write_bench(
     order = {(r.stage, r.mesh, r.what): k for k, r in reversed(list(enumerate(rows)))}
     rows.sort(key=lambda r: (order[(r.stage, r.mesh, r.what)], r.threads))
     print(format_table(rows))
-    print("ratio = peer median / ours (> 1: medic is faster); budget: DESIGN.md §4.")
+    print("ratio = peer / ours (> 1: medic is faster); budget: DESIGN.md §4.")
     print()
     print(format_claims(rows))
     if scaling:

@@ -89,7 +89,7 @@ def control_iteration(steps: int = STEPS, seeds: tuple[int, ...] = SEEDS) -> lis
                 "control_iteration",
                 f"{name} ({tets} tets)",
                 f"mean over {len(seeds)} {steps}-step pushes (seeds {seeds[0]}–{seeds[-1]})",
-                Timing(float(np.mean(means)), min(means), max(means)),
+                Timing(float(np.mean(means)), min(means), max(means), "mean"),
                 note=f"the range is over the seeds' means (per seed {per_seed} ms); max "
                 f"{largest:.1f} ms; registered solve "
                 f"{np.mean(registration):.1f} ms per step (budget 15); J_d from the exact "

@@ -139,7 +139,7 @@ def jacobian(case: Case, *, quick: bool, repeats: int) -> list[Row]:
             "solve",
             case.label,
             f"converged 0.8 mm step, amortized over a {steps}-step push",
-            Timing.of(solve_seconds),
+            Timing.of(solve_seconds, "mean"),
             note="residual 1e-10, from the J_d predictor; the range is over the push's steps",
             budget_ms=15.0,
             tets=tets,
@@ -159,7 +159,7 @@ def jacobian(case: Case, *, quick: bool, repeats: int) -> list[Row]:
             "jacobian",
             case.label,
             f"J_d per step, amortized over a {steps}-step push",
-            Timing.of(seconds),
+            Timing.of(seconds, "mean"),
             note="the last factorization reused as the CG preconditioner, refactorizations "
             "included; the range is over the push's steps",
             budget_ms=8.0,
@@ -315,7 +315,7 @@ def aps(case: Case, *, quick: bool, repeats: int) -> list[Row]:
             "all candidates",
             ours,
             "naive (a factorization per candidate)",
-            Timing(peer.median_ms * scale, peer.low_ms * scale, peer.high_ms * scale),
+            Timing(peer.ms * scale, peer.low_ms * scale, peer.high_ms * scale),
             f"{len(candidates)} candidates, the same J_avg each, on a simulator built "
             f"beforehand; the peer timed on {len(sample)} of them, extrapolated",
             budget_ms=150.0,

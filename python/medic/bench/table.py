@@ -25,26 +25,32 @@ STAGES = (
 
 @dataclass(frozen=True)
 class Timing:
-    """Wall times (ms) of repeated calls: their median and range."""
+    """Wall times (ms) of repeated calls, or of the steps of a push: the figure that stands for
+    them (``statistic``: their "median", or for a cost amortized over a push their "mean") and
+    their range."""
 
-    median_ms: float
+    ms: float
     low_ms: float
     high_ms: float
+    statistic: str = "median"
 
     @classmethod
-    def of(cls, seconds: Sequence[float]) -> Timing:
-        """The median and range of ``seconds`` (at least one), in ms."""
+    def of(cls, seconds: Sequence[float], statistic: str = "median") -> Timing:
+        """The ``statistic`` ("median" or "mean") and range of ``seconds`` (at least one), in ms."""
         if len(seconds) == 0:
             raise ValueError("a timing needs at least one sample")
+        if statistic not in ("median", "mean"):
+            raise ValueError(f"statistic must be 'median' or 'mean', got {statistic!r}")
         ms = np.asarray(seconds, dtype=np.float64) * 1e3
-        return cls(float(np.median(ms)), float(ms.min()), float(ms.max()))
+        figure = np.median(ms) if statistic == "median" else np.mean(ms)
+        return cls(float(figure), float(ms.min()), float(ms.max()), statistic)
 
 
 @dataclass(frozen=True)
 class Row:
     """One measurement at ``threads`` threads (ours and the peer's, in the same process run):
-    ``ours`` and ``peer_timing`` are median and range (ms) of the same work; ratio = peer
-    median / ours (> 1: medic is faster); no peer: ``peer`` and ``peer_timing`` None. A peer that
+    ``ours`` and ``peer_timing`` are timings (ms) of the same work; ratio = peer / ours (> 1:
+    medic is faster); no peer: ``peer`` and ``peer_timing`` None. A peer that
     cannot use ``threads`` threads runs on ``peer_threads``."""
 
     stage: str
@@ -69,11 +75,11 @@ class Row:
 
     @property
     def ours_ms(self) -> float:
-        return self.ours.median_ms
+        return self.ours.ms
 
     @property
     def peer_ms(self) -> float | None:
-        return None if self.peer_timing is None else self.peer_timing.median_ms
+        return None if self.peer_timing is None else self.peer_timing.ms
 
     @property
     def equal_threads(self) -> bool:
@@ -89,9 +95,10 @@ class Row:
         ours, peer = record.pop("ours"), record.pop("peer_timing")
         return {
             **record,
-            "ours_ms": ours["median_ms"],
+            "ours_ms": ours["ms"],
             "ours_range_ms": [ours["low_ms"], ours["high_ms"]],
-            "peer_ms": None if peer is None else peer["median_ms"],
+            "statistic": ours["statistic"],
+            "peer_ms": None if peer is None else peer["ms"],
             "peer_range_ms": None if peer is None else [peer["low_ms"], peer["high_ms"]],
             "ratio": self.ratio,
             "equal_threads": self.equal_threads,
@@ -101,9 +108,10 @@ class Row:
     def from_dict(cls, record: dict[str, Any]) -> Row:
         """The row :meth:`to_dict` wrote."""
         fields = {k: v for k, v in record.items() if k in cls.__dataclass_fields__}
-        fields["ours"] = Timing(record["ours_ms"], *record["ours_range_ms"])
+        statistic = record["statistic"]
+        fields["ours"] = Timing(record["ours_ms"], *record["ours_range_ms"], statistic)
         if record["peer_ms"] is not None:
-            fields["peer_timing"] = Timing(record["peer_ms"], *record["peer_range_ms"])
+            fields["peer_timing"] = Timing(record["peer_ms"], *record["peer_range_ms"], statistic)
         return cls(**fields)
 
 
@@ -116,7 +124,7 @@ def timing(run: Callable[[], object], repeats: int, *, warm_up: int = 1) -> Timi
 
 def median_ms(run: Callable[[], object], repeats: int, *, warm_up: int = 1) -> float:
     """Median wall time (ms) of ``repeats`` calls of ``run`` after ``warm_up`` untimed ones."""
-    return timing(run, repeats, warm_up=warm_up).median_ms
+    return timing(run, repeats, warm_up=warm_up).ms
 
 
 def alternate(
@@ -150,7 +158,7 @@ def growth_exponent(sizes: Sequence[float], times: Sequence[float]) -> float:
 
 
 def format_table(rows: Sequence[Row]) -> str:
-    """The rows as a Markdown table (median ms, the range over repeats in brackets), each
+    """The rows as a Markdown table (median ms, or "mean" where marked; the range in brackets), each
     distinct note as a numbered footnote below it (what was equalised with the peer, or what
     the figure includes)."""
     lines = [
@@ -176,10 +184,11 @@ def format_table(rows: Sequence[Row]) -> str:
 
 
 def format_timing(t: Timing | None) -> str:
-    """ "median (low–high)" in ms, or "—"."""
+    """The figure and its range, "median (low–high)" in ms ("mean …" for a mean), or "—"."""
     if t is None:
         return "—"
-    return f"{_ms(t.median_ms)} ({_ms(t.low_ms)}–{_ms(t.high_ms)})"
+    mark = "mean " if t.statistic == "mean" else ""
+    return f"{mark}{_ms(t.ms)} ({_ms(t.low_ms)}–{_ms(t.high_ms)})"
 
 
 def format_scaling(rows: Sequence[Row]) -> str:
