@@ -14,11 +14,12 @@ from medic.cli import main
 from medic.perception import read_hand_eye, write_hand_eye
 from medic.scene import load_scene
 from medic.trial import run_trial
+from medic.world import PhantomWorld
 
 SCENES = Path(__file__).parents[1] / "scenes"
 
 
-def test_simulated_assist_reaches_what_medic_run_reaches(tmp_path, capsys):
+def test_simulated_assist_reaches_what_medic_run_reaches(tmp_path, capsys, monkeypatch):
     out = tmp_path / "assist"
     assert (
         main(["assist", "--simulate", str(SCENES / "p1.toml"), "--seed", "2", "--out", str(out)])
@@ -37,6 +38,33 @@ def test_simulated_assist_reaches_what_medic_run_reaches(tmp_path, capsys):
     assert (out / "psm.jsonl").stat().st_size > 0
     for name in ("calibration.json", "hand_eye.json", "targets.json"):
         assert (out / "setup" / name).exists()
+
+    # The real set-up's path on the recorded frames and files, the arm a fresh simulated one in
+    # place of the dVRK (whose motion no rendering follows, so the servoing soon differs): the
+    # same first frame gives the same request, and the recording's end ends the servoing.
+    def simulated_arm(arm, ral):
+        assert arm == "PSM2"
+        world = PhantomWorld(load_scene(SCENES / "p1.toml"), seed=2)
+        return lambda base_from_world, recorder, limits: world.stream(
+            limits=limits, recorder=recorder, base_from_world=base_from_world
+        )
+
+    monkeypatch.setattr("medic.assist.dvrk_stream", simulated_arm)
+    setup, replay = out / "setup", tmp_path / "replay"
+    argv = ["assist", "--calibration", str(setup / "calibration.json")]
+    argv += ["--hand-eye", str(setup / "hand_eye.json"), "--targets", str(setup / "targets.json")]
+    argv += ["--frames", str(out / "frames"), "--frame-timeout", "0"]
+    argv += ["--scene", str(SCENES / "p1.toml")]
+    capsys.readouterr()
+    assert main(argv + ["--arm", "PSM2", "--out", str(replay)]) == 0
+    again = json.loads((replay / "result.json").read_text())
+    assert json.loads(capsys.readouterr().out) == again  # what it printed
+    assert again["assist_face"] == result["assist_face"]
+    assert again["target_pixels"] == result["target_pixels"]
+    assert again["steps"] >= 1 and len(json.loads((replay / "records.json").read_text())) >= 1
+    if again["frames_ended"] is not None:
+        assert "no stereo pair" in again["frames_ended"]
+    assert result["frames_ended"] is None
 
 
 def test_hand_eye_files_round_trip(tmp_path):

@@ -17,7 +17,9 @@ files (its exact calibration, ``base_from_camera`` with its base frame as the wo
 the scene's target projected into the left camera) and its frames through a folder
 (:class:`medic.frames.WorldFrames`), and the arm is its :class:`medic.psm.SimulatedPSM`; ρ is
 then measured as ``medic run`` measures it. Either way ``out`` receives the PSM log
-(``psm.jsonl``), the step records (``records.json``) and ``result.json``.
+(``psm.jsonl``), the step records (``records.json``) and ``result.json``. Frames that stop
+coming (a recording's end, a camera silent for ``--frame-timeout``) end the servoing where it
+is, with the reason in ``frames_ended``.
 """
 
 from __future__ import annotations
@@ -60,6 +62,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hand-eye", type=Path, help="base_from_camera (.yaml/.json)")
     parser.add_argument("--targets", type=Path, help="the two target pixels (.json)")
     parser.add_argument("--frames", type=Path, help="folder of left_/right_NNNNNN.png pairs")
+    parser.add_argument(
+        "--frame-timeout", type=float, default=5.0, help="s to wait for a pair (default 5)"
+    )
     parser.add_argument("--video", type=Path, nargs=2, metavar=("LEFT", "RIGHT"))
     parser.add_argument(
         "--ros", nargs=2, metavar=("LEFT_TOPIC", "RIGHT_TOPIC"), help="ROS image topics"
@@ -78,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
     if args.simulate is not None:
         result = simulate(load_scene(args.simulate), seed=args.seed, out=args.out, rerun=args.rerun)
     else:
-        missing = [f"--{n}" for n in ("calibration", "hand_eye") if getattr(args, n) is None]
+        given = {"--calibration": args.calibration, "--hand-eye": args.hand_eye}
+        missing = [name for name, value in given.items() if value is None]
         sources = [s for s in (args.frames, args.video, args.ros) if s is not None]
         if missing or len(sources) != 1:
             raise ParameterError(
@@ -89,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         ral = SharedRal()
         frames: FrameSource
         if args.frames is not None:
-            frames = FolderFrames(args.frames)
+            frames = FolderFrames(args.frames, timeout=args.frame_timeout)
         elif args.video is not None:
             frames = VideoFrames(*args.video)
         else:
@@ -99,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
             if args.scene is None
             else AssistantParams.from_scene(load_scene(args.scene))
         )
-        result = assist_from_files(
+        result, _, _ = assist_from_files(
             dvrk_stream(args.arm, ral),
             frames,
             calibration=args.calibration,
@@ -161,10 +167,10 @@ def assist_from_files(
     params: AssistantParams,
     out: Path,
     rerun: Path | None = None,
-) -> dict[str, Any]:
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray]:
     """One request (module docstring) up to the end of the servoing (every frame recorded to
-    ``rerun`` when given); returns the result, whose ``first_left`` and ``final_left`` are the
-    first and the final left images (not saved)."""
+    ``rerun`` when given); returns the result (as written to ``result.json``, plus the step
+    records), the first left image and the final one."""
     stereo = StereoCamera.from_file(calibration)
     base_from_world = read_hand_eye(hand_eye) @ invert_pose(stereo.calibration.world_from_left)
     out.mkdir(parents=True, exist_ok=True)
@@ -181,14 +187,21 @@ def assist_from_files(
             recording.request(assistant)
             recording.frame(assistant, left, right)
         assistant.approach()
+        frames_ended = None
         while not assistant.done:
-            left, right = frames.frame()
+            try:
+                left, right = frames.frame()
+            except PerceptionError as error:  # the recording ended or the camera went silent
+                frames_ended = str(error)
+                break
             assistant.step(left, right)
             if recording is not None:
                 recording.frame(assistant, left, right)
-        final, right = frames.frame()
-        if recording is not None:
-            recording.frame(assistant, final, right)
+        final = left
+        if frames_ended is None:
+            final, right = frames.frame()
+            if recording is not None:
+                recording.frame(assistant, final, right)
     finally:
         stream.close()
         if recording is not None:
@@ -197,6 +210,7 @@ def assist_from_files(
     (out / "records.json").write_text(json.dumps(records, indent=1))
     result = {
         "status": assistant.status,
+        "frames_ended": frames_ended,
         "steps": len(records),
         "target_pixels": [list(map(float, p)) for p in pixels],
         "assist_face": int(assistant.assist_face),
@@ -205,7 +219,7 @@ def assist_from_files(
         "base_from_world": base_from_world.tolist(),
     }
     (out / "result.json").write_text(json.dumps(result, indent=2))
-    return {**result, "first_left": first, "final_left": final, "records": records}
+    return {**result, "records": records}, first, final
 
 
 def simulate(scene: Any, *, seed: int, out: Path, rerun: Path | None = None) -> dict[str, Any]:
@@ -228,7 +242,7 @@ def simulate(scene: Any, *, seed: int, out: Path, rerun: Path | None = None) -> 
     ) -> CommandStream:
         return world.stream(limits=limits, recorder=recorder, base_from_world=base_from_world)
 
-    result = assist_from_files(
+    result, first, final = assist_from_files(
         make_stream,
         WorldFrames(world, out / "frames"),
         calibration=setup / "calibration.json",
@@ -238,9 +252,9 @@ def simulate(scene: Any, *, seed: int, out: Path, rerun: Path | None = None) -> 
         out=out,
         rerun=rerun,
     )
-    initial = world.marker_pixels(result["first_left"])
-    result["rho"] = world.marker_pixels(result["final_left"]) / initial if initial else None
-    saved = {k: v for k, v in result.items() if k not in ("first_left", "final_left", "records")}
+    initial = world.marker_pixels(first)
+    result["rho"] = world.marker_pixels(final) / initial if initial else None
+    saved = {k: v for k, v in result.items() if k != "records"}
     (out / "result.json").write_text(json.dumps(saved, indent=2))
     return saved
 
