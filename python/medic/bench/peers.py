@@ -100,8 +100,10 @@ class Embree:
         bounds = np.linspace(0, len(rays[0]), processes + 1).astype(int)
         self.chunks = list(zip(bounds[:-1], bounds[1:], strict=True))
         self.pool: ProcessPoolExecutor | None = None
+        self.local: dict[str, Any] | None = None
+        """This process's scene and rays, when it casts them itself."""
         if processes == 1:
-            _embree_init(triangles, *rays)
+            self.local = _embree_state(triangles, *rays)
         else:
             self.pool = ProcessPoolExecutor(
                 processes,
@@ -111,9 +113,9 @@ class Embree:
             )
             self.render()
 
-    def _map(self, task: Callable[[int, int], Any]) -> list[Any]:
+    def _map(self, task: Callable[..., Any]) -> list[Any]:
         if self.pool is None:
-            return [task(*self.chunks[0])]
+            return [task(*self.chunks[0], self.local)]
         starts, stops = zip(*self.chunks, strict=True)
         return list(self.pool.map(task, starts, stops))
 
@@ -143,24 +145,30 @@ class Embree:
 
 
 _EMBREE: dict[str, Any] = {}
-"""This process's Embree scene and rays (set by :func:`_embree_init`)."""
+"""A worker process's Embree scene and rays (set by :func:`_embree_init`)."""
 
 
-def _embree_init(triangles: np.ndarray, origins: np.ndarray, directions: np.ndarray) -> None:
+def _embree_state(triangles: np.ndarray, origins: np.ndarray, directions: np.ndarray) -> dict:
     from embreex import rtcore_scene
     from embreex.mesh_construction import TriangleMesh
 
     scene = rtcore_scene.EmbreeScene()
     TriangleMesh(scene, triangles)
-    _EMBREE.update(scene=scene, origins=origins, directions=directions)
+    return {"scene": scene, "origins": origins, "directions": directions}
 
 
-def _embree_render(start: int, stop: int) -> dict[str, np.ndarray]:
-    o, d = _EMBREE["origins"][start:stop], _EMBREE["directions"][start:stop]
-    return _EMBREE["scene"].run(o, d, output=1)
+def _embree_init(triangles: np.ndarray, origins: np.ndarray, directions: np.ndarray) -> None:
+    _EMBREE.update(_embree_state(triangles, origins, directions))
 
 
-def _embree_first_faces(start: int, stop: int) -> np.ndarray:
-    o, d = _EMBREE["origins"][start:stop], _EMBREE["directions"][start:stop]
-    faces = _EMBREE["scene"].run(o, d)
+def _embree_render(start: int, stop: int, state: dict | None = None) -> dict[str, np.ndarray]:
+    state = _EMBREE if state is None else state
+    o, d = state["origins"][start:stop], state["directions"][start:stop]
+    return state["scene"].run(o, d, output=1)
+
+
+def _embree_first_faces(start: int, stop: int, state: dict | None = None) -> np.ndarray:
+    state = _EMBREE if state is None else state
+    o, d = state["origins"][start:stop], state["directions"][start:stop]
+    faces = state["scene"].run(o, d)
     return np.unique(faces[faces >= 0])
