@@ -26,8 +26,8 @@ its top pushed 3 mm). Medic and its peer are timed by the same wall clock around
 from Python, called in turn in the same process, at the same thread count: each thread count
 runs in its own process, with rayon's and OpenBLAS's threads set before it starts. A time is
 the median over the repeats, or, marked "mean", a cost amortized over a push's steps, with
-their range in brackets; ratio = peer / ours (> 1: medic is faster). This VM is shared and its speed drifts: compare ratios, not times across
-runs.
+their range in brackets; ratio = peer / ours (> 1: medic is faster). This VM is shared and
+its speed drifts: compare ratios, not times across runs.
 """
 
 
