@@ -35,10 +35,14 @@ def test_run_writes_the_result_and_figures(tmp_path, capsys):
     assert result["method"] == "medic" and result["seed"] == 1 and result["steps"] == 3
     assert result["valid"] and np.isfinite(result["rho"])
     assert result["rho"] == result["marker_pixels_final"] / result["marker_pixels_initial"]
+    totals = [r["timings_ms"]["total"] for r in result["records"]]
+    assert result["step_ms"]["mean"] == pytest.approx(np.mean(totals))
+    assert result["step_ms"]["p95"] == pytest.approx(np.percentile(totals, 95))
     assert result["events"][0]["kind"] == "contact"
     for name in ["before.png", "after.png", "aps_heatmap.png", "curves.png", "psm.jsonl"]:
         assert (tmp_path / "out" / name).stat().st_size > 0
-    assert "rho =" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "rho =" in printed and "per step, perception included: mean" in printed
 
 
 def test_unknown_command_exits_with_usage(capsys):

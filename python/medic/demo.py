@@ -56,8 +56,16 @@ def summary(result: dict[str, Any]) -> str:
             f"marker pixels {result['marker_pixels_initial']} -> "
             f"{result['marker_pixels_final']}: rho = {result['rho']:.3f} ({verdict}: rho > "
             f"{SUCCESS_RHO}{'' if result['valid'] else '; INVALID trial'})",
-            f"median per step (ms): total {timings.get('total', float('nan')):.0f}; {stages}",
+            _step_line(result["step_ms"]) + f"; median ms per stage: {stages}",
         ]
+    )
+
+
+def _step_line(step_ms: dict[str, float | None]) -> str:
+    if step_ms["mean"] is None:
+        return "no control step"
+    return (
+        f"per step, perception included: mean {step_ms['mean']:.0f} ms, p95 {step_ms['p95']:.0f} ms"
     )
 
 

@@ -193,6 +193,7 @@ def assist(
         "wedge_deg_initial": _mean(assistant.initial_wedge_deg),
         "wedge_deg_final": wedges[-1] if wedges else None,
         "timings_ms": _median_timings(records),
+        "step_ms": _step_ms(records),
         "jacobian_steps": sum(r.jacobian is not None for r in records),
         "exact_jacobian_steps": sum(r.jacobian == "exact" for r in records),
         "max_inverted_tets": max((r.inverted_tets or 0 for r in records), default=0),
@@ -235,6 +236,15 @@ def _hinge_plan(assistant: Assistant, params: AssistantParams) -> HingePlan:
 def _mean(values: list[float | None]) -> float | None:
     finite = [v for v in values if v is not None]
     return float(np.mean(finite)) if finite else None
+
+
+def _step_ms(records: list[StepRecord]) -> dict[str, float | None]:
+    """The mean and p95 (ms) of whole ``Assistant.step`` calls, perception included (None
+    without steps)."""
+    totals = [r.timings_ms["total"] for r in records if "total" in r.timings_ms]
+    if not totals:
+        return {"mean": None, "p95": None}
+    return {"mean": float(np.mean(totals)), "p95": float(np.percentile(totals, 95))}
 
 
 def _median_timings(records: list[StepRecord]) -> dict[str, float]:

@@ -67,17 +67,23 @@ def per_stage_ms(records: list[medic.StepRecord]) -> dict[str, np.ndarray]:
 
 
 def control_iteration(steps: int = STEPS, seeds: tuple[int, ...] = SEEDS) -> list[Row]:
-    """One row per model: the mean over ``seeds`` of each push's mean control iteration and the
-    range of those means (the per-seed means, the largest step, the registered solve's share and
-    the exact J_d steps in the note)."""
+    """Two rows per model, each the mean over ``seeds`` of each push's mean and the range of
+    those means: the control iteration, perception excluded (the per-seed means, the largest
+    step, the registered solve's share and the exact J_d steps in the note), and the whole
+    ``Assistant.step``, perception included, the world's rendering excluded (its p95 over all
+    steps and the median of each stage in the note)."""
     rows = []
     for name in MODELS:
         means, registration, largest, exact, with_jd, tets = [], [], 0.0, 0, 0, 0
+        step_means: list[float] = []
+        step_records: list[medic.StepRecord] = []
         for seed in seeds:
             assistant, records = push(name, steps, seed)
             stages = per_stage_ms(records)
             total = stages["control iteration"]
             means.append(float(total.mean()))
+            step_means.append(float(np.mean([r.timings_ms["total"] for r in records])))
+            step_records += records
             registration.append(float(stages["registration"].mean()))
             largest = max(largest, float(total.max()))
             exact += sum(r.jacobian == "exact" for r in records)
@@ -88,12 +94,32 @@ def control_iteration(steps: int = STEPS, seeds: tuple[int, ...] = SEEDS) -> lis
             Row(
                 "control_iteration",
                 f"{name} ({tets} tets)",
-                f"mean over {len(seeds)} {steps}-step pushes (seeds {seeds[0]}–{seeds[-1]})",
+                f"control iteration, perception excluded: mean over {len(seeds)} {steps}-step "
+                f"pushes (seeds {seeds[0]}–{seeds[-1]})",
                 Timing(float(np.mean(means)), min(means), max(means), "mean"),
                 note=f"the range is over the seeds' means (per seed {per_seed} ms); max "
                 f"{largest:.1f} ms; registered solve "
                 f"{np.mean(registration):.1f} ms per step (budget 15); J_d from the exact "
                 f"Hessian in {exact} of {with_jd} steps",
+                budget_ms=33.0,
+                tets=tets,
+            )
+        )
+        totals = np.array([r.timings_ms["total"] for r in step_records])
+        medians = {
+            stage: float(np.median([r.timings_ms[stage] for r in step_records]))
+            for stage in ("perception", *STAGES, "command")
+        }
+        breakdown = ", ".join(f"{stage} {ms:.1f}" for stage, ms in medians.items())
+        rows.append(
+            Row(
+                "control_iteration",
+                f"{name} ({tets} tets)",
+                f"step, perception included: mean over the same {len(seeds)} pushes",
+                Timing(float(np.mean(step_means)), min(step_means), max(step_means), "mean"),
+                note=f"Assistant.step end to end, the world's rendering excluded; the range is "
+                f"over the seeds' means; p95 over all {len(totals)} steps "
+                f"{np.percentile(totals, 95):.1f} ms; median ms per stage: {breakdown}",
                 budget_ms=33.0,
                 tets=tets,
             )
